@@ -1,0 +1,91 @@
+"""The one place where suites and their tasks are defined.
+
+A *task* is what a run trains on (``walker_walk``, ``three_ring``); a *suite* is a named list of tasks
+(``dmc20``, ``three-ring``). Each task maps to a registered Gymnasium id plus the observation types it
+offers and its action repeat, so the training loop can count env steps (frames after action repeat).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from md_envs.errors import UnknownEnvError
+
+__all__ = ["DMC20", "SUITES", "TaskSpec", "all_tasks", "find_task", "suite_tasks"]
+
+NAMESPACE = "md_envs"
+
+#: The 20 DeepMind Control vision tasks of the paper's tables.
+DMC20: tuple[str, ...] = (
+    "acrobot_swingup",
+    "cartpole_balance",
+    "cartpole_balance_sparse",
+    "cartpole_swingup",
+    "cartpole_swingup_sparse",
+    "cheetah_run",
+    "cup_catch",
+    "finger_spin",
+    "finger_turn_easy",
+    "finger_turn_hard",
+    "hopper_hop",
+    "hopper_stand",
+    "pendulum_swingup",
+    "quadruped_run",
+    "quadruped_walk",
+    "reacher_easy",
+    "reacher_hard",
+    "walker_run",
+    "walker_stand",
+    "walker_walk",
+)
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """One trainable task: where it is registered and how it is observed."""
+
+    suite: str
+    task: str
+    gym_id: str
+    obs_types: tuple[str, ...]
+    action_repeat: int
+
+    @property
+    def default_obs(self) -> str:
+        """The observation type used when none is asked for (the first listed)."""
+        return self.obs_types[0]
+
+
+def _dmc_spec(task: str) -> TaskSpec:
+    return TaskSpec("dmc20", task, f"{NAMESPACE}/dmc-{task}-v0", ("pixels", "proprio"), 2)
+
+
+SUITES: dict[str, tuple[TaskSpec, ...]] = {
+    "dmc20": tuple(_dmc_spec(t) for t in DMC20),
+    "three-ring": (
+        TaskSpec("three-ring", "three_ring", f"{NAMESPACE}/ThreeRing-v0", ("pixels", "state"), 1),
+        TaskSpec("three-ring", "three_ring_sparse", f"{NAMESPACE}/ThreeRingSparse-v0", ("pixels", "state"), 1),
+    ),
+}
+
+
+def all_tasks() -> tuple[TaskSpec, ...]:
+    """Every task of every suite, in suite order."""
+    return tuple(spec for specs in SUITES.values() for spec in specs)
+
+
+def suite_tasks(suite: str) -> tuple[TaskSpec, ...]:
+    """The tasks of one suite; an unknown suite raises UnknownEnvError."""
+    if suite not in SUITES:
+        raise UnknownEnvError("suite", suite, SUITES)
+    return SUITES[suite]
+
+
+def find_task(name: str) -> TaskSpec:
+    """Resolve a task name (``walker_walk``, ``dmc_walker_walk``, ``dmc20/walker_walk``) or a registered id."""
+    for spec in all_tasks():
+        if name in (spec.task, spec.gym_id, f"{spec.suite}/{spec.task}") or (
+            spec.suite == "dmc20" and name == f"dmc_{spec.task}"
+        ):
+            return spec
+    raise UnknownEnvError("env", name, [s.task for s in all_tasks()] + ["any registered Gymnasium id"])

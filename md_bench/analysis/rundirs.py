@@ -1,0 +1,143 @@
+"""Run directories written by the training loop: `run.json`, `eval.csv` (`step,return,episodes`), `scores.csv`.
+
+A results tree is any directory; every directory below it (any depth) that holds a `run.json` is a run.
+Runs whose status is not `done` are partial: they are left out unless the caller asks for them, and the
+notes returned say which were left out, so nothing is dropped silently.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from md_bench.analysis.curves import numeric_column, seed_key, validate_curves
+from md_bench.analysis.labels import canonical_task
+from md_bench.errors import UserError
+
+__all__ = ["CURVE_FILES", "Run", "find_run_dirs", "load_results_tree", "read_run", "read_run_curve"]
+
+RUN_STATUSES: tuple[str, ...] = ("running", "done", "failed")
+# Which file a curve comes from: evaluation with the mode policy, or every training episode.
+CURVE_FILES: dict[str, tuple[str, tuple[str, ...]]] = {
+    "eval": ("eval.csv", ("step", "return", "episodes")),
+    "scores": ("scores.csv", ("step", "return", "length")),
+}
+
+
+@dataclass(frozen=True)
+class Run:
+    """What `run.json` says about one run (the fields the analysis needs)."""
+
+    path: Path
+    algo: str
+    task: str
+    seed: str
+    status: str
+    env_steps: float
+    budget: float
+
+    @property
+    def partial(self) -> bool:
+        """A run that did not finish (still running, or failed)."""
+        return self.status != "done"
+
+
+def find_run_dirs(root: Path) -> list[Path]:
+    """Every directory under `root` (any depth, `root` included) holding a `run.json`."""
+    return sorted(p.parent for p in Path(root).rglob("run.json"))
+
+
+def read_run(path: Path) -> Run:
+    """Parse and check `run.json` of the run directory `path`."""
+    meta_path = Path(path) / "run.json"
+    try:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise UserError(f"{meta_path}: not readable JSON ({str(e).splitlines()[0]})") from None
+    if not isinstance(meta, dict):
+        raise UserError(f"{meta_path}: expected a JSON object")
+    missing = [k for k in ("algo", "task", "seed", "status", "env_steps", "budget") if k not in meta]
+    if missing:
+        raise UserError(f"{meta_path}: missing key(s) {', '.join(missing)}")
+    if meta["status"] not in RUN_STATUSES:
+        raise UserError(f"{meta_path}: status {meta['status']!r} is not one of {', '.join(RUN_STATUSES)}")
+    numbers = {}
+    for key in ("env_steps", "budget"):
+        try:
+            numbers[key] = float(meta[key])
+        except (TypeError, ValueError):
+            raise UserError(f"{meta_path}: {key} must be a number, got {meta[key]!r}") from None
+    return Run(
+        path=Path(path), algo=str(meta["algo"]), task=canonical_task(str(meta["task"])), seed=str(meta["seed"]),
+        status=meta["status"], **numbers,
+    )
+
+
+def read_run_curve(run: Run, curve: str = "eval") -> pd.DataFrame:
+    """The run's curve as tidy rows; training episodes that end at the same step are averaged."""
+    name, header = CURVE_FILES[curve]
+    path = run.path / name
+    if not path.is_file():
+        raise UserError(f"{run.path}: no {name} (a run directory holds run.json, eval.csv and scores.csv)")
+    try:
+        df = pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True)
+    except pd.errors.EmptyDataError:
+        raise UserError(f"{path}: empty file; expected the header {','.join(header)}") from None
+    except (pd.errors.ParserError, UnicodeDecodeError) as e:
+        raise UserError(f"{path}: not a readable CSV file ({str(e).splitlines()[0]})") from None
+    missing = [c for c in header if c not in df.columns]
+    if missing:
+        raise UserError(
+            f"{path}: missing column(s) {', '.join(missing)}; expected the header {','.join(header)}"
+        )
+    if df.empty:
+        what = "evaluations" if curve == "eval" else "training episodes"
+        raise UserError(f"{path}: no {what} (only the header); the run has not produced a {curve} curve yet")
+    df = df.replace("", np.nan)
+    df["algo"], df["task"], df["seed"] = run.algo, run.task, run.seed
+    if curve == "scores":
+        # With parallel envs several episodes can end on the same env step: one point per step, their mean.
+        steps, returns = numeric_column(df, "step", str(path)), numeric_column(df, "return", str(path))
+        df = pd.DataFrame({"step": steps, "return": returns}).groupby("step", as_index=False)["return"].mean()
+        df = df.assign(algo=run.algo, task=run.task, seed=run.seed)
+    return validate_curves(df, str(path))
+
+
+def load_results_tree(
+    root: Path, include_partial: bool = False, curve: str = "eval"
+) -> tuple[pd.DataFrame, list[str], dict[str, float]]:
+    """Curves of every run under `root`, notes on what was included, and the largest budget per task."""
+    dirs = find_run_dirs(root)
+    if not dirs:
+        raise UserError(f"{root}: no run directories (no run.json at any depth)")
+    runs = [read_run(d) for d in dirs]
+    seen: dict[tuple[str, str, str], Path] = {}
+    for run in runs:
+        key = (run.algo, run.task, run.seed)
+        if key in seen:
+            raise UserError(
+                f"{run.path}: same algo={run.algo} task={run.task} seed={run.seed} as {seen[key]}; "
+                "keep one of them"
+            )
+        seen[key] = run.path
+    partial = [r for r in runs if r.partial]
+    used = runs if include_partial else [r for r in runs if not r.partial]
+    notes = [f"{root}: {len(runs)} run directories, {len(runs) - len(partial)} done, {len(partial)} partial"]
+    if partial:
+        listing = "; ".join(f"{r.path.relative_to(root) if r.path != Path(root) else r.path} ({r.status}, "
+                            f"{r.env_steps:g}/{r.budget:g} steps)" for r in partial)
+        verb = "included (--include-partial)" if include_partial else \
+            "excluded (pass --include-partial to include them)"
+        notes.append(f"partial runs {verb}: {listing}")
+    if not used:
+        raise UserError(f"{root}: all {len(runs)} runs are partial; pass --include-partial to use them")
+    frames = [read_run_curve(r, curve) for r in sorted(used, key=lambda r: (r.algo, r.task, seed_key(r.seed)))]
+    budgets: dict[str, float] = {}
+    for r in used:
+        budgets[r.task] = max(budgets.get(r.task, 0.0), r.budget)
+    data = pd.concat(frames, ignore_index=True)
+    return data.sort_values(["algo", "task", "seed", "step"], kind="stable").reset_index(drop=True), notes, budgets

@@ -1,0 +1,108 @@
+"""The ``md-bench`` command: parses arguments and calls library functions, nothing more.
+
+User mistakes (``UserError``, unknown env names) print one line and exit with code 2; a run that fails
+(e.g. on a non-finite loss) prints one line and exits with code 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from md_bench import __version__
+from md_bench.errors import UserError
+
+__all__ = ["main"]
+
+
+def _cmd_envs(args: argparse.Namespace) -> int:
+    import md_envs
+    from md_envs.catalog import describe_tasks
+
+    specs = md_envs.suite_tasks(args.suite) if args.suite else md_envs.all_tasks()
+    print(describe_tasks(specs))
+    print("\nsuites: " + ", ".join(f"{name} ({len(tasks)} tasks)" for name, tasks in md_envs.SUITES.items()))
+    return 0
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from md_bench.config import apply_overrides
+    from md_bench.training import RunFailed, make_config, train
+
+    cfg = make_config(args.algo, args.preset, args.env)
+    flags = {"run.steps": args.steps, "run.seed": args.seed, "run.device": args.device, "env.obs": args.obs}
+    overrides = [f"{k}={v}" for k, v in flags.items() if v is not None] + list(args.set or [])
+    cfg = apply_overrides(cfg, overrides)
+    if args.dry_run:
+        print(json.dumps(cfg.to_dict(), indent=2))
+        return 0
+    try:
+        result = train(cfg, Path(args.out) if args.out else None)
+    except RunFailed as error:
+        print(f"md-bench: run failed: {error}", file=sys.stderr)
+        return 1
+    last = "-" if result.last_eval is None else f"{result.last_eval:.1f}"
+    note = f" ({result.message})" if result.message else ""
+    print(f"{result.status}: {result.path} at {result.env_steps} env steps, last eval return {last}{note}")
+    return 0
+
+
+class _OneLineParser(argparse.ArgumentParser):
+    """argparse, but a usage mistake is one line (and exit code 2), not a usage dump."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = _OneLineParser(prog="md-bench", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"md-bench {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    envs = sub.add_parser("envs", help="list registered environments and suites with their spaces")
+    envs.add_argument("--suite", help="only this suite (dmc20, three-ring)")
+    envs.set_defaults(func=_cmd_envs)
+
+    run = sub.add_parser("run", help="train one run (resumes it if its directory exists)")
+    run.add_argument("--algo", default="dreamerv3", help="algorithm (default: dreamerv3)")
+    run.add_argument("--env", default="three_ring", help="suite task (walker_walk, three_ring, ...) or Gymnasium id")
+    run.add_argument("--preset", default="tiny", help="tiny (CPU), small, paper (default: tiny)")
+    run.add_argument("--steps", type=int, help="budget in env steps (frames after action repeat)")
+    run.add_argument("--seed", type=int, help="run seed (default 0)")
+    run.add_argument("--device", help="auto, cpu, cuda or cuda:N (default auto)")
+    run.add_argument("--obs", help="observation type: pixels, proprio (DMC), state (Three-Ring)")
+    run.add_argument("--out", help="run directory (default results/runs/<suite>/<algo>/<task>/seed_<k>)")
+    run.add_argument("--set", nargs="+", action="extend", metavar="KEY=VALUE",
+                     help="config overrides, e.g. --set agent.horizon=10 run.train_ratio=256")
+    run.add_argument("--dry-run", action="store_true", help="print the resolved config and exit")
+    run.set_defaults(func=_cmd_run)
+
+    try:
+        from md_bench.analysis import commands as analysis_commands
+    except ImportError:
+        analysis_commands = None
+    if analysis_commands is not None:
+        analysis_commands.register(sub)
+    return parser
+
+
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the console script; returns the exit code."""
+    import md_envs
+
+    parser = _parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (UserError, md_envs.UnknownEnvError) as error:
+        print(f"md-bench: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,139 @@
+"""The run-level config: which env, how much replay, how long to train, how often to evaluate and save.
+
+The agent's own config (network sizes, learning rates) is its ``ConfigClass``; ``ExperimentConfig`` holds
+both, and is what ``md-bench run`` saves as ``run.json["config"]``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from md_bench import agents
+from md_bench.config import from_dict, to_dict
+from md_bench.errors import UserError
+
+__all__ = ["PRESETS", "EnvConfig", "ExperimentConfig", "ReplayConfig", "RunConfig", "make_config"]
+
+PRESETS = ("tiny", "small", "paper")
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """The environment a run trains and evaluates on."""
+
+    task: str = "three_ring"  # suite task name (walker_walk, three_ring, ...) or a registered Gymnasium id
+    obs: str = ""  # observation type: pixels | proprio (DMC) | state (Three-Ring); '' = the task's default
+    num_envs: int = 1  # environments stepped in lockstep by one policy call (V3-23 DMC used 4)
+    eval_seed_offset: int = 10_000  # evaluation envs are seeded from seed + this offset
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    """Uniform replay over fixed-length windows (DreamerV3)."""
+
+    capacity: int = 1_000_000  # policy steps kept (oldest dropped first)
+    batch_size: int = 16
+    batch_length: int = 64
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Budget, schedule and bookkeeping. Every ``*_every`` and ``steps`` counts env steps (frames after repeat)."""
+
+    steps: int = 1_000_000  # budget in env steps (frames after action repeat; 1M = 500k policy steps at repeat 2)
+    seed: int = 0
+    device: str = "auto"  # auto | cpu | cuda | cuda:N
+    train_ratio: float = 512.0  # replayed steps per policy step: updates per policy step = ratio / (B * T)
+    prefill: int = 1024  # policy steps of uniformly random actions before the first update (V3-23)
+    eval_every: int = 10_000  # env steps between evaluations with the mode policy
+    eval_episodes: int = 10
+    checkpoint_every: int = 50_000  # env steps between checkpoints (one is also written at the end)
+    log_every: int = 100  # updates between metrics.jsonl rows
+    tensorboard: bool = True
+    progress: bool = True  # progress bar on stderr
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """Everything a run depends on; saved with the run and compared on resume."""
+
+    algo: str = "dreamerv3"
+    preset: str = "tiny"
+    env: EnvConfig = field(default_factory=EnvConfig)
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+    agent: Any = None
+
+    def validate(self) -> None:
+        """Check invariants once, when the config is built, not deep inside training."""
+        checks = [
+            (self.run.steps > 0, "run.steps must be positive"),
+            (self.run.train_ratio >= 0, "run.train_ratio must be >= 0"),
+            (self.run.prefill >= 1, "run.prefill must be >= 1 (the first update needs data)"),
+            (self.run.eval_every > 0 and self.run.checkpoint_every > 0, "run.eval_every and run.checkpoint_every must be positive"),
+            (self.run.eval_episodes >= 0, "run.eval_episodes must be >= 0"),
+            (self.run.log_every > 0, "run.log_every must be positive"),
+            (self.env.num_envs >= 1, "env.num_envs must be >= 1"),
+            (self.replay.batch_size >= 1 and self.replay.batch_length >= 2, "replay.batch_size >= 1 and replay.batch_length >= 2"),
+            (self.replay.capacity >= self.replay.batch_length, "replay.capacity must hold at least one batch_length window"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise UserError(message)
+        device = self.run.device
+        if not (device in ("auto", "cpu", "cuda") or device.startswith("cuda:")):
+            raise UserError(f"unknown device {device!r}; allowed: auto, cpu, cuda, cuda:N")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data for run.json."""
+        return to_dict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ExperimentConfig:
+        """Rebuild from run.json data; the agent section is typed by ``algo``."""
+        data = dict(data)
+        agent_data = data.pop("agent", None) or {}
+        base = from_dict(cls, data)
+        _, config_cls = agents.get(base.algo)
+        return dataclasses.replace(base, agent=from_dict(config_cls, agent_data, prefix="agent."))
+
+
+_RUN_PRESETS: dict[str, dict[str, Any]] = {
+    # CPU tests and smoke runs: small batches, frequent evaluation, one eval episode.
+    "tiny": dict(
+        replay=ReplayConfig(capacity=100_000, batch_size=8, batch_length=32),
+        run=RunConfig(steps=20_000, train_ratio=128.0, prefill=256, eval_every=2_000, eval_episodes=1,
+                      checkpoint_every=5_000, log_every=20),
+    ),
+    # DreamerV3 "small" (the V3-23 DMC default size) with the paper's schedule.
+    "small": dict(replay=ReplayConfig(), run=RunConfig()),
+    # The paper's hyperparameter table (Appendix E): batch 16 x 64, train ratio 512, 1M env steps.
+    "paper": dict(replay=ReplayConfig(), run=RunConfig()),
+}
+
+
+def _check_env_name(task: str) -> None:
+    import gymnasium
+
+    import md_envs
+
+    try:
+        md_envs.find_task(task)
+    except md_envs.UnknownEnvError as error:
+        if task not in gymnasium.registry:
+            raise UserError(str(error)) from None
+
+
+def make_config(algo: str, preset: str, task: str) -> ExperimentConfig:
+    """The preset's full config for ``algo`` on ``task`` (before command-line overrides)."""
+    if preset not in _RUN_PRESETS:
+        raise UserError(f"unknown preset {preset!r}; allowed: {', '.join(PRESETS)}")
+    _, config_cls = agents.get(algo)
+    _check_env_name(task)
+    parts = _RUN_PRESETS[preset]
+    cfg = ExperimentConfig(algo=algo, preset=preset, env=EnvConfig(task=task), replay=parts["replay"],
+                           run=parts["run"], agent=config_cls.preset(preset))
+    cfg.validate()
+    return cfg

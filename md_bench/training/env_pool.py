@@ -1,0 +1,92 @@
+"""Environments stepped in lockstep, producing rows in the replay convention (docs/architecture.md).
+
+A finished episode's last row (``is_last``) is followed by its reset row (``is_first``, reward 0); the
+reset consumes no env step. Each env instance gets its own seed, derived from the run seed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+
+import md_envs
+
+__all__ = ["EnvPool", "Episode", "Rows"]
+
+
+@dataclass
+class Rows:
+    """One row per env: the current observation and the flags and reward that came with it."""
+
+    obs: np.ndarray
+    reward: np.ndarray
+    is_first: np.ndarray
+    is_last: np.ndarray
+    is_terminal: np.ndarray
+
+
+@dataclass
+class Episode:
+    """A finished episode: its return and length in env steps (frames after action repeat)."""
+
+    env_index: int
+    ret: float
+    length: int
+
+
+class EnvPool:
+    """``n`` envs of one task; ``step`` takes one action per env and returns the next rows."""
+
+    def __init__(self, make_env: Callable[[], gym.Env], n: int, seeds: list[int]):
+        assert len(seeds) == n, f"{len(seeds)} seeds for {n} envs"
+        self.envs = [make_env() for _ in range(n)]
+        self.seeds = seeds
+        self.action_repeat = md_envs.action_repeat(self.envs[0])
+        self.observation_space = self.envs[0].observation_space
+        self.action_space = self.envs[0].action_space
+        self._returns = np.zeros(n)
+        self._lengths = np.zeros(n, np.int64)
+        self.rows = self._reset_all()
+
+    def __len__(self) -> int:
+        """Number of envs."""
+        return len(self.envs)
+
+    def _reset_all(self) -> Rows:
+        obs = [env.reset(seed=seed)[0] for env, seed in zip(self.envs, self.seeds)]
+        n = len(self.envs)
+        return Rows(np.stack(obs), np.zeros(n, np.float32), np.ones(n, bool), np.zeros(n, bool), np.zeros(n, bool))
+
+    def step(self, actions: np.ndarray) -> tuple[Rows, int, list[Episode]]:
+        """Step every env that is not at an episode end, reset the others.
+
+        Returns the next rows, the number of env steps taken (frames after action repeat) and the
+        episodes that finished with this step.
+        """
+        prev, episodes, frames = self.rows, [], 0
+        out = Rows(prev.obs.copy(), np.zeros(len(self), np.float32), np.zeros(len(self), bool),
+                   np.zeros(len(self), bool), np.zeros(len(self), bool))
+        for i, env in enumerate(self.envs):
+            if prev.is_last[i]:
+                out.obs[i] = env.reset()[0]
+                out.is_first[i] = True
+                continue
+            obs, reward, terminated, truncated, _ = env.step(actions[i])
+            frames += self.action_repeat
+            out.obs[i], out.reward[i] = obs, reward
+            out.is_last[i], out.is_terminal[i] = terminated or truncated, terminated
+            self._returns[i] += reward
+            self._lengths[i] += self.action_repeat
+            if out.is_last[i]:
+                episodes.append(Episode(i, float(self._returns[i]), int(self._lengths[i])))
+                self._returns[i], self._lengths[i] = 0.0, 0
+        self.rows = out
+        return out, frames, episodes
+
+    def close(self) -> None:
+        """Close every env."""
+        for env in self.envs:
+            env.close()

@@ -1,0 +1,336 @@
+"""One training run: act, store, update at the train ratio, evaluate, log and checkpoint; resume exactly.
+
+Step units: ``env_steps`` counts env frames after action repeat (the paper's and DreamerV3's x-axis);
+``policy_steps`` counts policy decisions that stepped an env. Updates are owed as
+``floor((policy_steps - prefill) * train_ratio / (B * T))``, a function of the counters alone, so the
+number of updates is exact across resumes.
+"""
+
+from __future__ import annotations
+
+import platform
+import random
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+import md_envs
+from md_bench import agents
+from md_bench.config import diff, flatten
+from md_bench.errors import UserError
+from md_bench.training.checkpoint import load_checkpoint, save_checkpoint
+from md_bench.training.config import ExperimentConfig
+from md_bench.training.env_pool import EnvPool
+from md_bench.training.evaluate import evaluate, to_tensor
+from md_bench.training.progress import Progress
+from md_bench.training.replay import Replay
+from md_bench.training.run_dir import RunDir
+
+__all__ = ["RunFailed", "RunResult", "default_run_dir", "resolve_device", "train"]
+
+#: Keys that may change when a run is resumed (they do not change what is computed).
+RESUMABLE_KEYS = ("run.progress", "run.device", "run.tensorboard")
+
+
+class RunFailed(Exception):
+    """The run stopped on an error it recorded in run.json (e.g. a non-finite loss)."""
+
+
+@dataclass
+class RunResult:
+    """How ``train`` ended."""
+
+    path: Path
+    status: str  # done | running (stopped by a signal, resumable)
+    env_steps: int
+    last_eval: float | None = None
+    resumed_from: int | None = None
+    message: str = ""
+
+
+@dataclass
+class _Counters:
+    env_steps: int = 0
+    policy_steps: int = 0
+    updates: int = 0
+    episodes: int = 0
+    next_eval: int = 0
+    next_checkpoint: int = 0
+    resumes: int = 0
+    last_eval: float | None = None
+    last_eval_step: int = -1
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def resolve_device(name: str) -> torch.device:
+    """``auto`` means CUDA when visible, else CPU; asking for CUDA without one is a user error."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise UserError(f"device {name!r} asked for, but torch sees no CUDA device; use --device cpu or auto")
+    return torch.device(name)
+
+
+def default_run_dir(cfg: ExperimentConfig, root: Path = Path("results/runs")) -> Path:
+    """``results/runs/<suite>/<algo>/<task>/seed_<k>``: derived from the run's identity, never a timestamp."""
+    suite, task = _suite_and_task(cfg.env.task)
+    return root / suite / cfg.algo / task / f"seed_{cfg.run.seed}"
+
+
+def _suite_and_task(name: str) -> tuple[str, str]:
+    try:
+        spec = md_envs.find_task(name)
+        return spec.suite, spec.task
+    except md_envs.UnknownEnvError:
+        return "custom", name.replace("/", "_").replace(":", "_")
+
+
+def _versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for package in ("md-bench", "torch", "numpy", "gymnasium", "shimmy", "dm-control", "mujoco", "pymunk"):
+        try:
+            out[package] = metadata.version(package)
+        except metadata.PackageNotFoundError:
+            out[package] = "not installed"
+    return out
+
+
+class _StopFlag:
+    """SIGTERM, SIGUSR1 and a first Ctrl-C ask the loop to checkpoint and stop between steps."""
+
+    def __init__(self) -> None:
+        self.signal: str | None = None
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> _StopFlag:
+        signals = [signal.SIGTERM, signal.SIGINT] + ([signal.SIGUSR1] if hasattr(signal, "SIGUSR1") else [])
+        for sig in signals:
+            try:
+                self._previous[sig] = signal.signal(sig, self._handle)
+            except ValueError:  # not in the main thread: no handlers
+                pass
+        return self
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.signal is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.signal = signal.Signals(signum).name
+
+    def __exit__(self, *exc: Any) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
+class _Trainer:
+    def __init__(self, cfg: ExperimentConfig, run: RunDir):
+        self.cfg, self.run = cfg, run
+        self.device = resolve_device(cfg.run.device)
+        self.counters = _Counters(next_eval=cfg.run.eval_every, next_checkpoint=cfg.run.checkpoint_every)
+        seed = cfg.run.seed
+        random.seed(seed)
+        np.random.seed(seed % 2**32)
+        torch.manual_seed(seed)
+        self.make_env = lambda: md_envs.make(cfg.env.task, obs_type=cfg.env.obs or None)
+        probe = self.make_env()
+        self.obs_space, self.act_space = probe.observation_space, probe.action_space
+        self.action_repeat = md_envs.action_repeat(probe)
+        self.eval_env = probe
+        agent_cls, _ = agents.get(cfg.algo)
+        self.agent = agent_cls(cfg.agent, self.obs_space, self.act_space, self.device)
+        self.replay = Replay(cfg.replay.capacity, cfg.env.num_envs, self.obs_space.shape, self.obs_space.dtype,
+                             self.act_space.shape, self.act_space.dtype, seed=seed)
+        self.act_space.seed(seed)
+        self.metric_sums: dict[str, list[torch.Tensor]] = {}
+
+    # --- state ------------------------------------------------------------------------------------------
+
+    def _rng_state(self) -> dict[str, Any]:
+        return {
+            "python": random.getstate(),
+            "numpy": np.random.get_state(),
+            "torch": torch.get_rng_state(),
+            "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
+            "action_space": self.act_space.np_random.bit_generator.state,
+        }
+
+    def _set_rng_state(self, rng: dict[str, Any]) -> None:
+        random.setstate(rng["python"])
+        np.random.set_state(rng["numpy"])
+        torch.set_rng_state(rng["torch"])
+        if rng["cuda"] and torch.cuda.is_available():
+            torch.cuda.set_rng_state_all(rng["cuda"])
+        self.act_space.np_random.bit_generator.state = rng["action_space"]
+
+    def checkpoint(self) -> None:
+        self.replay.flush(self.run.replay)
+        c = self.counters
+        state = {"counters": {k: getattr(c, k) for k in c.__dataclass_fields__}, "replay": self.replay.state_dict(),
+                 "logs": self.run.log_sizes()}
+        save_checkpoint(self.run, self.agent.state_dict(), self._rng_state(), state)
+
+    def restore(self) -> int | None:
+        ckpt = load_checkpoint(self.run, map_location=self.device)
+        if ckpt is None:
+            self.run.truncate_logs({})
+            for chunk in self.run.replay.glob("*.npz"):
+                chunk.unlink()
+            return None
+        self.agent.load_state_dict(ckpt["agent"])
+        self._set_rng_state(ckpt["rng"])
+        self.replay.restore(self.run.replay, ckpt["state"]["replay"])
+        self.counters = _Counters(**ckpt["state"]["counters"])
+        self.counters.resumes += 1
+        self.run.truncate_logs(ckpt["state"]["logs"])
+        return self.counters.env_steps
+
+    # --- the loop -------------------------------------------------------------------------------------------
+
+    def updates_owed(self) -> int:
+        cfg = self.cfg
+        past_prefill = self.counters.policy_steps - cfg.run.prefill
+        if past_prefill < 0:
+            return 0
+        return int(past_prefill * cfg.run.train_ratio // (cfg.replay.batch_size * cfg.replay.batch_length))
+
+    def env_seeds(self) -> list[int]:
+        seq = np.random.SeedSequence([self.cfg.run.seed, self.counters.resumes])
+        return [int(s.generate_state(1)[0]) for s in seq.spawn(self.cfg.env.num_envs)]
+
+    def run_loop(self, stop: _StopFlag, progress: Progress) -> str:
+        cfg, c = self.cfg, self.counters
+        pool = EnvPool(self.make_env, cfg.env.num_envs, self.env_seeds())
+        policy_state = self.agent.init_policy_state(len(pool))
+        while c.env_steps < cfg.run.steps:
+            if stop.signal:
+                return "running"
+            rows = pool.rows
+            if c.policy_steps < cfg.run.prefill:
+                actions = np.stack([self.act_space.sample() for _ in range(len(pool))])
+            else:
+                action_t, policy_state = self.agent.act(to_tensor(rows.obs, self.device),
+                                                        to_tensor(rows.is_first, self.device), policy_state, mode=False)
+                actions = action_t.cpu().numpy()
+            for i in range(len(pool)):
+                self.replay.add(i, {"obs": rows.obs[i], "action": actions[i], "reward": rows.reward[i],
+                                    "is_first": rows.is_first[i], "is_last": rows.is_last[i],
+                                    "is_terminal": rows.is_terminal[i]})
+            _, frames, episodes = pool.step(actions)
+            c.env_steps += frames
+            c.policy_steps += frames // self.action_repeat
+            for episode in episodes:
+                c.episodes += 1
+                self.logs["scores.csv"].write({"step": c.env_steps, "return": episode.ret, "length": episode.length})
+                self.scalar("train/episode_return", episode.ret)
+            while c.updates < self.updates_owed():
+                self.update()
+            if c.env_steps >= c.next_eval:
+                self.evaluate()
+                while c.next_eval <= c.env_steps:
+                    c.next_eval += cfg.run.eval_every
+            if c.env_steps >= c.next_checkpoint:
+                self.checkpoint()
+                while c.next_checkpoint <= c.env_steps:
+                    c.next_checkpoint += cfg.run.checkpoint_every
+            progress.update(c.env_steps, c.updates, c.last_eval)
+        pool.close()
+        if c.last_eval_step != c.env_steps:  # always end on an evaluation at the final step
+            self.evaluate()
+        return "done"
+
+    def update(self) -> None:
+        cfg, c = self.cfg, self.counters
+        batch = self.replay.sample(cfg.replay.batch_size, cfg.replay.batch_length)
+        metrics = self.agent.update({k: to_tensor(v, self.device) for k, v in batch.items()})
+        c.updates += 1
+        losses = [v for k, v in metrics.items() if k.startswith("loss/")]
+        if losses and not bool(torch.isfinite(torch.stack([v.float() for v in losses])).all()):
+            bad = sorted(k for k, v in metrics.items() if k.startswith("loss/") and not torch.isfinite(v))
+            raise RunFailed(f"non-finite loss ({', '.join(bad)}) at update {c.updates}, env step {c.env_steps}")
+        for k, v in metrics.items():
+            self.metric_sums.setdefault(k, []).append(v.detach().float())
+        if c.updates % cfg.run.log_every == 0:
+            row = {k: float(torch.stack(v).mean()) for k, v in self.metric_sums.items()}
+            self.metric_sums.clear()
+            for k, v in row.items():
+                self.scalar(k, v)
+            row.update(step=c.env_steps, updates=c.updates, wall_time=time.time())
+            self.logs["metrics.jsonl"].write(row)
+
+    def evaluate(self) -> None:
+        cfg, c = self.cfg, self.counters
+        if cfg.run.eval_episodes == 0:
+            return
+        returns = evaluate(self.agent, self.eval_env, cfg.run.eval_episodes,
+                           seed=cfg.run.seed + cfg.env.eval_seed_offset + 1000 * c.resumes + c.env_steps,
+                           device=self.device)
+        c.last_eval, c.last_eval_step = float(np.mean(returns)), c.env_steps
+        self.logs["eval.csv"].write({"step": c.env_steps, "return": c.last_eval, "episodes": len(returns)})
+        self.scalar("eval/return", c.last_eval)
+
+    def scalar(self, key: str, value: float) -> None:
+        if self.writer is not None:
+            self.writer.add_scalar(key, value, self.counters.env_steps)
+
+
+def _check_same_config(run: RunDir, cfg: ExperimentConfig) -> dict[str, Any]:
+    meta = run.read_meta()
+    saved, asked = flatten(meta.get("config", {})), flatten(cfg.to_dict())
+    changed = [d for d in diff(saved, asked) if d[0] not in RESUMABLE_KEYS]
+    if changed:
+        key, old, new = changed[0]
+        more = f" and {len(changed) - 1} more" if len(changed) > 1 else ""
+        raise UserError(f"{run.path} belongs to a different config ({key}: {old!r} there, {new!r} asked{more}); "
+                        "use the same settings to resume it, or another --out")
+    return meta
+
+
+def train(cfg: ExperimentConfig, out: Path | None = None) -> RunResult:
+    """Train (or resume, or skip if finished) the run of ``cfg`` in ``out`` (default: ``default_run_dir``)."""
+    cfg.validate()
+    run = RunDir(out or default_run_dir(cfg))
+    if run.exists():
+        meta = _check_same_config(run, cfg)
+        if meta.get("status") == "done":
+            return RunResult(run.path, "done", meta.get("env_steps", 0), meta.get("last_eval"),
+                             message="already finished; not rerun")
+    suite, task = _suite_and_task(cfg.env.task)
+    trainer = _Trainer(cfg, run)
+    resumed_from = trainer.restore()
+    meta = {"algo": cfg.algo, "task": task, "suite": suite, "seed": cfg.run.seed, "preset": cfg.preset,
+            "config": cfg.to_dict(), "versions": _versions(), "status": "running", "budget": cfg.run.steps,
+            "env_steps": trainer.counters.env_steps, "action_repeat": trainer.action_repeat,
+            "device": str(trainer.device), "error": None}
+    run.write_meta(meta)
+    trainer.logs = run.open_logs()
+    trainer.writer = None
+    if cfg.run.tensorboard:
+        from torch.utils.tensorboard import SummaryWriter
+
+        trainer.writer = SummaryWriter(str(run.tensorboard), purge_step=resumed_from)
+    progress = Progress(cfg.run.steps, trainer.counters.env_steps, enabled=cfg.run.progress and sys.stderr.isatty())
+    try:
+        with _StopFlag() as stop:
+            status = trainer.run_loop(stop, progress)
+        trainer.checkpoint()
+    except RunFailed as error:
+        meta.update(status="failed", error=str(error), env_steps=trainer.counters.env_steps)
+        run.write_meta(meta)
+        raise RunFailed(f"{error}; run marked failed in {run.run_json}; the last good checkpoint is kept") from None
+    finally:
+        progress.close()
+        for log in trainer.logs.values():
+            log.close()
+        if trainer.writer is not None:
+            trainer.writer.close()
+    c = trainer.counters
+    meta.update(status=status, env_steps=c.env_steps, updates=c.updates, episodes=c.episodes, last_eval=c.last_eval)
+    run.write_meta(meta)
+    message = "" if status == "done" else f"stopped by {stop.signal}; checkpoint written, rerun the same command to resume"
+    return RunResult(run.path, status, c.env_steps, c.last_eval, resumed_from, message)

@@ -1,0 +1,118 @@
+"""The run directory: what a run writes, written so that a crash loses nothing already written.
+
+Layout (``step`` is always env steps, i.e. frames after action repeat)::
+
+    run.json        algo, task, suite, seed, preset, config, versions, status, env_steps, budget
+    eval.csv        step,return,episodes      (mode-policy evaluations)
+    scores.csv      step,return,length        (every training episode)
+    metrics.jsonl   one JSON object per log interval (losses, diagnostics)
+    tb/             TensorBoard events
+    checkpoint/     agent.pt, state.json (counters, RNG, log sizes); replay/ holds the replay chunks
+
+Rows are appended and flushed as they happen. A checkpoint records each log's size in bytes; resuming
+truncates the logs back to those sizes, so no row is duplicated or missing.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+__all__ = ["LOGS", "AppendLog", "RunDir", "atomic_write_text"]
+
+#: Append-only logs and their CSV headers (None: JSON lines).
+LOGS: dict[str, tuple[str, ...] | None] = {
+    "eval.csv": ("step", "return", "episodes"),
+    "scores.csv": ("step", "return", "length"),
+    "metrics.jsonl": None,
+}
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write a file so that readers see the old or the new content, never a torn one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with os.fdopen(fd, "w") as handle:
+        handle.write(text)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+
+
+class AppendLog:
+    """One append-only CSV or JSON-lines file, flushed after every row."""
+
+    def __init__(self, path: Path, header: tuple[str, ...] | None):
+        self.path, self.header = path, header
+        new = not path.exists() or path.stat().st_size == 0
+        self._handle = open(path, "a", newline="")  # noqa: SIM115 - kept open for the run's lifetime
+        if new and header:
+            self._handle.write(",".join(header) + "\n")
+            self._handle.flush()
+
+    def write(self, row: dict[str, Any]) -> None:
+        """Append one row and flush it to the OS."""
+        if self.header:
+            buffer = io.StringIO()
+            csv.writer(buffer, lineterminator="\n").writerow([_fmt(row[k]) for k in self.header])
+            self._handle.write(buffer.getvalue())
+        else:
+            self._handle.write(json.dumps(row, sort_keys=True) + "\n")
+        self._handle.flush()
+
+    def close(self) -> None:
+        """Close the file handle."""
+        self._handle.close()
+
+
+def _fmt(value: Any) -> str:
+    return f"{value:.6g}" if isinstance(value, float) else str(value)
+
+
+class RunDir:
+    """Paths and files of one run directory."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self.checkpoint = self.path / "checkpoint"
+        self.replay = self.path / "replay"
+        self.tensorboard = self.path / "tb"
+
+    @property
+    def run_json(self) -> Path:
+        """The run's metadata file."""
+        return self.path / "run.json"
+
+    def exists(self) -> bool:
+        """Whether a run was started here."""
+        return self.run_json.exists()
+
+    def read_meta(self) -> dict[str, Any]:
+        """run.json as a dict."""
+        return json.loads(self.run_json.read_text())
+
+    def write_meta(self, meta: dict[str, Any]) -> None:
+        """Replace run.json atomically."""
+        atomic_write_text(self.run_json, json.dumps(meta, indent=2, sort_keys=True) + "\n")
+
+    def open_logs(self) -> dict[str, AppendLog]:
+        """Open every append-only log (creating headers for new files)."""
+        self.path.mkdir(parents=True, exist_ok=True)
+        return {name: AppendLog(self.path / name, header) for name, header in LOGS.items()}
+
+    def log_sizes(self) -> dict[str, int]:
+        """Current size in bytes of each log (recorded in checkpoints)."""
+        return {name: (self.path / name).stat().st_size if (self.path / name).exists() else 0 for name in LOGS}
+
+    def truncate_logs(self, sizes: dict[str, int]) -> None:
+        """Cut each log back to the size a checkpoint recorded (rows written after it are dropped)."""
+        for name in LOGS:
+            path = self.path / name
+            if path.exists():
+                with open(path, "r+b") as handle:
+                    handle.truncate(min(sizes.get(name, 0), path.stat().st_size))
