@@ -29,13 +29,12 @@ def _cmd_envs(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from md_bench.config import apply_overrides
-    from md_bench.training import RunFailed, make_config, train
+    from md_bench.training import RunFailed, train
+    from md_bench.training.config import resolve_config
 
-    cfg = make_config(args.algo, args.preset, args.env)
     flags = {"run.steps": args.steps, "run.seed": args.seed, "run.device": args.device, "env.obs": args.obs}
     overrides = [f"{k}={v}" for k, v in flags.items() if v is not None] + list(args.set or [])
-    cfg = apply_overrides(cfg, overrides)
+    cfg = resolve_config(args.algo, args.preset, args.env, overrides)
     if args.dry_run:
         print(json.dumps(cfg.to_dict(), indent=2))
         return 0

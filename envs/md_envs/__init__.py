@@ -36,6 +36,7 @@ def _register() -> None:
         "md_envs/ThreeRing-v0": (ring, {}),
         "md_envs/ThreeRingState-v0": (ring, {"obs_type": "state"}),
         "md_envs/ThreeRingSparse-v0": (ring, {"sparse": True}),
+        "md_envs/SignMatch-v0": ("md_envs.probes:SignMatchEnv", {}),
     }
     ids.update({f"md_envs/dmc-{task}-v0": ("md_envs.dmc:make_dmc", {"task": task}) for task in DMC20})
     for env_id, (entry_point, kwargs) in ids.items():

@@ -179,6 +179,13 @@ def make_dmc(
     return env
 
 
+def _bounds(space: gym.spaces.Box) -> str:
+    if np.all(space.low == -1) and np.all(space.high == 1):
+        return "[-1, 1]"
+    low, high = (" ".join(f"{v:g}" for v in side) for side in (space.low, space.high))
+    return f"[{low}] to [{high}]"
+
+
 def markdown_table() -> str:
     """The DMC20 task table of docs/dmc.md, built from the envs themselves so it cannot drift."""
     rows = [
@@ -189,16 +196,17 @@ def markdown_table() -> str:
     for name in DMC20:
         spec = dmc_task(name)
         with _make_shimmy(spec, seed=0) as raw:
-            act = raw.action_space
-            bounds = "[-1, 1]" if np.all(act.low == -1) and np.all(act.high == 1) else (
-                f"[{' '.join(f'{v:g}' for v in act.low)}] to [{' '.join(f'{v:g}' for v in act.high)}]"
+            act, obs = raw.action_space, raw.observation_space.spaces
+            cells = (
+                name,
+                spec.domain,
+                spec.task,
+                spec.camera,
+                act.shape[0],
+                _bounds(act),
+                sum(int(np.prod(obs[k].shape)) for k in obs),
+                ", ".join(sorted(obs)),
+                f"{raw.unwrapped.control_timestep():g}",
             )
-            obs = raw.observation_space.spaces
-            dim = sum(int(np.prod(obs[k].shape)) for k in obs)
-            keys = ", ".join(sorted(obs))
-            dt = raw.unwrapped.control_timestep()
-        rows.append(
-            f"| {name} | {spec.domain} | {spec.task} | {spec.camera} | {act.shape[0]} | {bounds} | {dim} "
-            f"| {keys} | {dt:g} |"
-        )
+        rows.append("| " + " | ".join(str(c) for c in cells) + " |")
     return "\n".join(rows)

@@ -66,6 +66,8 @@ SUITES: dict[str, tuple[TaskSpec, ...]] = {
         TaskSpec("three-ring", "three_ring", f"{NAMESPACE}/ThreeRing-v0", ("pixels", "state"), 1),
         TaskSpec("three-ring", "three_ring_sparse", f"{NAMESPACE}/ThreeRingSparse-v0", ("pixels", "state"), 1),
     ),
+    # Probe tasks with known optimal returns, for learning tests (see md_envs.probes).
+    "probes": (TaskSpec("probes", "sign_match", f"{NAMESPACE}/SignMatch-v0", ("state",), 1),),
 }
 
 

@@ -1,4 +1,4 @@
-"""Learning curves as one tidy table `algo, task, seed, step, return`, read from CSV or DreamerV3 scores files.
+"""Learning curves as one tidy table `algo, task, seed, step, return`, from CSV or DreamerV3 scores files.
 
 Every reader validates what it reads and raises `UserError` with one line naming the file, so a malformed
 file never turns into a silently wrong table.
@@ -52,13 +52,15 @@ def validate_curves(df: pd.DataFrame, origin: str, line_offset: int = 2) -> pd.D
         )
     if df.empty:
         raise UserError(f"{origin}: no rows (only a header); nothing to analyse")
-    out = pd.DataFrame({
-        "algo": df["algo"].astype(str).str.strip(),
-        "task": df["task"].astype(str).str.strip().map(canonical_task),
-        "seed": df["seed"].astype(str).str.strip(),
-        "step": numeric_column(df, "step", origin, line_offset),
-        "return": numeric_column(df, "return", origin, line_offset),
-    })
+    out = pd.DataFrame(
+        {
+            "algo": df["algo"].astype(str).str.strip(),
+            "task": df["task"].astype(str).str.strip().map(canonical_task),
+            "seed": df["seed"].astype(str).str.strip(),
+            "step": numeric_column(df, "step", origin, line_offset),
+            "return": numeric_column(df, "return", origin, line_offset),
+        }
+    )
     for column in ("algo", "task", "seed"):
         empty = (out[column] == "") | df[column].isna().to_numpy()
         if empty.any():
@@ -116,9 +118,17 @@ def read_scores_json(path: Path) -> pd.DataFrame:
                 f"{path}: records {seen[key]} and {i} are both method={key[0]} task={key[1]} seed={key[2]}"
             )
         seen[key] = i
-        frames.append(pd.DataFrame({
-            "algo": rec["method"], "task": rec["task"], "seed": rec["seed"], "step": xs, "return": ys,
-        }))
+        frames.append(
+            pd.DataFrame(
+                {
+                    "algo": rec["method"],
+                    "task": rec["task"],
+                    "seed": rec["seed"],
+                    "step": xs,
+                    "return": ys,
+                }
+            )
+        )
         try:
             validate_curves(frames[-1], where, line_offset=0)
         except UserError as e:

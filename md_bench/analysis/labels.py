@@ -3,7 +3,13 @@
 from __future__ import annotations
 
 __all__ = [
-    "PAPER_METHODS", "PAPER_TASKS", "canonical_task", "method_label", "order_methods", "order_tasks", "task_label",
+    "PAPER_METHODS",
+    "PAPER_TASKS",
+    "canonical_task",
+    "method_label",
+    "order_methods",
+    "order_tasks",
+    "task_label",
 ]
 
 # The column order of every table in the paper (Tables performance-comparison and threshold-90..75).
@@ -11,10 +17,26 @@ PAPER_METHODS: tuple[str, ...] = ("dreamerv2", "dreamerv3", "md_h10", "md_h15", 
 
 # The 20 DMC Vision tasks, in the paper's row order.
 PAPER_TASKS: tuple[str, ...] = (
-    "acrobot_swingup", "cartpole_balance", "cartpole_balance_sparse", "cartpole_swingup",
-    "cartpole_swingup_sparse", "cheetah_run", "cup_catch", "finger_spin", "finger_turn_easy",
-    "finger_turn_hard", "hopper_hop", "hopper_stand", "pendulum_swingup", "quadruped_run",
-    "quadruped_walk", "reacher_easy", "reacher_hard", "walker_run", "walker_stand", "walker_walk",
+    "acrobot_swingup",
+    "cartpole_balance",
+    "cartpole_balance_sparse",
+    "cartpole_swingup",
+    "cartpole_swingup_sparse",
+    "cheetah_run",
+    "cup_catch",
+    "finger_spin",
+    "finger_turn_easy",
+    "finger_turn_hard",
+    "hopper_hop",
+    "hopper_stand",
+    "pendulum_swingup",
+    "quadruped_run",
+    "quadruped_walk",
+    "reacher_easy",
+    "reacher_hard",
+    "walker_run",
+    "walker_stand",
+    "walker_walk",
 )
 
 # (first line, second line) of each column header; the second line is None for one-line headers.

@@ -1,4 +1,4 @@
-"""Run directories written by the training loop: `run.json`, `eval.csv` (`step,return,episodes`), `scores.csv`.
+"""Run directories from the training loop: `run.json`, `eval.csv` (`step,return,episodes`), `scores.csv`.
 
 A results tree is any directory; every directory below it (any depth) that holds a `run.json` is a run.
 Runs whose status is not `done` are partial: they are left out unless the caller asks for them, and the
@@ -72,8 +72,12 @@ def read_run(path: Path) -> Run:
         except (TypeError, ValueError):
             raise UserError(f"{meta_path}: {key} must be a number, got {meta[key]!r}") from None
     return Run(
-        path=Path(path), algo=str(meta["algo"]), task=canonical_task(str(meta["task"])), seed=str(meta["seed"]),
-        status=meta["status"], **numbers,
+        path=Path(path),
+        algo=str(meta["algo"]),
+        task=canonical_task(str(meta["task"])),
+        seed=str(meta["seed"]),
+        status=meta["status"],
+        **numbers,
     )
 
 
@@ -128,16 +132,28 @@ def load_results_tree(
     used = runs if include_partial else [r for r in runs if not r.partial]
     notes = [f"{root}: {len(runs)} run directories, {len(runs) - len(partial)} done, {len(partial)} partial"]
     if partial:
-        listing = "; ".join(f"{r.path.relative_to(root) if r.path != Path(root) else r.path} ({r.status}, "
-                            f"{r.env_steps:g}/{r.budget:g} steps)" for r in partial)
-        verb = "included (--include-partial)" if include_partial else \
-            "excluded (pass --include-partial to include them)"
+        listing = "; ".join(
+            f"{r.path.relative_to(root) if r.path != Path(root) else r.path} ({r.status}, "
+            f"{r.env_steps:g}/{r.budget:g} steps)"
+            for r in partial
+        )
+        verb = (
+            "included (--include-partial)"
+            if include_partial
+            else "excluded (pass --include-partial to include them)"
+        )
         notes.append(f"partial runs {verb}: {listing}")
     if not used:
         raise UserError(f"{root}: all {len(runs)} runs are partial; pass --include-partial to use them")
-    frames = [read_run_curve(r, curve) for r in sorted(used, key=lambda r: (r.algo, r.task, seed_key(r.seed)))]
+    frames = [
+        read_run_curve(r, curve) for r in sorted(used, key=lambda r: (r.algo, r.task, seed_key(r.seed)))
+    ]
     budgets: dict[str, float] = {}
     for r in used:
         budgets[r.task] = max(budgets.get(r.task, 0.0), r.budget)
     data = pd.concat(frames, ignore_index=True)
-    return data.sort_values(["algo", "task", "seed", "step"], kind="stable").reset_index(drop=True), notes, budgets
+    return (
+        data.sort_values(["algo", "task", "seed", "step"], kind="stable").reset_index(drop=True),
+        notes,
+        budgets,
+    )

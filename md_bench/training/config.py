@@ -14,7 +14,15 @@ from md_bench import agents
 from md_bench.config import from_dict, to_dict
 from md_bench.errors import UserError
 
-__all__ = ["PRESETS", "EnvConfig", "ExperimentConfig", "ReplayConfig", "RunConfig", "make_config"]
+__all__ = [
+    "PRESETS",
+    "EnvConfig",
+    "ExperimentConfig",
+    "ReplayConfig",
+    "RunConfig",
+    "make_config",
+    "resolve_config",
+]
 
 PRESETS = ("tiny", "small", "paper")
 
@@ -82,6 +90,7 @@ class ExperimentConfig:
         for ok, message in checks:
             if not ok:
                 raise UserError(message)
+        _check_obs(self.env)
         device = self.run.device
         if not (device in ("auto", "cpu", "cuda") or device.startswith("cuda:")):
             raise UserError(f"unknown device {device!r}; allowed: auto, cpu, cuda, cuda:N")
@@ -114,6 +123,17 @@ _RUN_PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
+def _check_obs(env: EnvConfig) -> None:
+    import md_envs
+
+    try:
+        spec = md_envs.find_task(env.task)
+    except md_envs.UnknownEnvError:
+        return  # a raw Gymnasium id: its own constructor checks its options
+    if env.obs and env.obs not in spec.obs_types:
+        raise UserError(f"unknown observation type {env.obs!r} for {spec.task}; allowed: {', '.join(spec.obs_types)}")
+
+
 def _check_env_name(task: str) -> None:
     import gymnasium
 
@@ -137,3 +157,10 @@ def make_config(algo: str, preset: str, task: str) -> ExperimentConfig:
                            run=parts["run"], agent=config_cls.preset(preset))
     cfg.validate()
     return cfg
+
+
+def resolve_config(algo: str, preset: str, task: str, overrides: list[str] | tuple[str, ...] = ()) -> ExperimentConfig:
+    """The config a run uses: the preset's, then ``key=value`` overrides in order (what ``md-bench run`` saves)."""
+    from md_bench.config import apply_overrides
+
+    return apply_overrides(make_config(algo, preset, task), overrides)

@@ -174,6 +174,7 @@ class _Trainer:
         state = {"counters": {k: getattr(c, k) for k in c.__dataclass_fields__}, "replay": self.replay.state_dict(),
                  "logs": self.run.log_sizes()}
         save_checkpoint(self.run, self.agent.state_dict(), self._rng_state(), state)
+        self.replay.prune(self.run.replay)
 
     def restore(self) -> int | None:
         ckpt = load_checkpoint(self.run, map_location=self.device)

@@ -83,7 +83,7 @@ class Replay:
         return {"counts": self.counts.tolist(), "rng": self.rng.bit_generator.state}
 
     def flush(self, directory: Path) -> None:
-        """Write the rows added since the last flush as chunk files, atomically; drop evicted chunks."""
+        """Write the rows added since the last flush as chunk files, atomically."""
         directory.mkdir(parents=True, exist_ok=True)
         for s in range(self.num_streams):
             end = int(self.counts[s])
@@ -95,8 +95,12 @@ class Replay:
                 np.savez(tmp, **{k: v[s, index] for k, v in self.data.items()})
                 os.replace(tmp, path)
             self.flushed[s] = end
+
+    def prune(self, directory: Path) -> None:
+        """Delete chunks whose rows are all evicted; call it only once a checkpoint no longer needs them."""
+        for s in range(self.num_streams):
             for chunk, (_, last) in self._chunks(directory, s):
-                if last <= end - self.stream_capacity:
+                if last <= self.counts[s] - self.stream_capacity:
                     chunk.unlink()
 
     def restore(self, directory: Path, state: dict[str, Any]) -> None:

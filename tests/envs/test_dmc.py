@@ -65,10 +65,10 @@ def test_task_names_resolve_to_shimmy_ids_and_cameras():
     ],
 )
 def test_user_mistakes_raise_one_line_errors(kwargs, error, text):
-    with pytest.raises(error) as info:
+    with pytest.raises(ValueError) as info:
         make_dmc(**kwargs)
+    assert isinstance(info.value, error)
     assert text in str(info.value) and "\n" not in str(info.value)
-    assert issubclass(UnknownEnvError, ValueError)
 
 
 @pytest.mark.parametrize("task", DMC20)
@@ -154,8 +154,8 @@ def test_pixels_are_64x64_frames_from_the_task_camera(task):
         physics = env.unwrapped.physics
         camera = dmc_task(task).camera
         np.testing.assert_array_equal(obs, physics.render(64, 64, camera_id=camera))
-        other = physics.render(64, 64, camera_id=1 - min(camera, 1))
-        assert not np.array_equal(obs, other)
+        other_camera = 0 if camera else 1
+        assert not np.array_equal(obs, physics.render(64, 64, camera_id=other_camera))
 
 
 def test_renders_once_per_agent_step(monkeypatch):
@@ -205,7 +205,9 @@ def test_registered_id_builds_the_same_env():
         check_env(env)
 
 
-@pytest.mark.parametrize(("task", "obs_type", "steps"), [("walker_walk", "proprio", 30), ("cup_catch", "pixels", 4)])
+@pytest.mark.parametrize(
+    ("task", "obs_type", "steps"), [("walker_walk", "proprio", 30), ("cup_catch", "pixels", 4)]
+)
 def test_same_seed_same_episode(task, obs_type, steps):
     actions = np.random.default_rng(0).uniform(-1, 1, (steps, 6)).astype(np.float32)
     with make_dmc(task, obs_type=obs_type, seed=7) as a, make_dmc(task, obs_type=obs_type) as b:

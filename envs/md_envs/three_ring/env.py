@@ -83,7 +83,7 @@ class ThreeRingEnv(gymnasium.Env):
     ## Arguments
     - ``obs_type``: ``"pixels"`` or ``"state"``.
     - ``sparse``: pay only in ring 3.
-    - ``episode_length``: steps per episode (default 500).
+    - ``episode_length``: steps per episode.
     - ``render_mode``: None or ``"rgb_array"`` (``render()`` returns a 256 x 256 x 3 uint8 frame).
 
     ``env.unwrapped.geometry`` (a ``RingGeometry``) describes the field for plots, with ``ring_of`` and
@@ -136,7 +136,7 @@ class ThreeRingEnv(gymnasium.Env):
         """Start a new episode on ring 1's centre line (see the class docstring)."""
         super().reset(seed=seed)
         options = options or {}
-        angle = float(options["angle"]) if "angle" in options else float(self.np_random.uniform(0, 2 * math.pi))
+        angle = float(options.get("angle", self.np_random.uniform(0.0, 2 * math.pi)))
         radius = self.geometry.centre_radii[0]
         x, y = radius * math.cos(angle), radius * math.sin(angle)
         self._dynamics.reset(x, y)

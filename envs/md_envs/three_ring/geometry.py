@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from itertools import pairwise
 
 import numpy as np
 
@@ -57,10 +58,12 @@ class RingGeometry:
 
     def __post_init__(self) -> None:
         radii = self.wall_radii
-        if len(radii) != 4 or any(b <= a for a, b in zip(radii[:-1], radii[1:])) or radii[0] <= 0:
+        if len(radii) != 4 or any(b <= a for a, b in pairwise(radii)) or radii[0] <= 0:
             raise ValueError(f"wall_radii must be 4 increasing positive radii, got {radii}")
         if radii[-1] + self.wall_half_thickness > self.field_half_size:
-            raise ValueError(f"the outer wall ({radii[-1]} m) must fit in the field ({self.field_half_size} m)")
+            raise ValueError(
+                f"the outer wall ({radii[-1]} m) must lie inside the field ({self.field_half_size} m)"
+            )
 
     @property
     def n_rings(self) -> int:

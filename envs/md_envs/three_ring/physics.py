@@ -11,6 +11,7 @@ deviations away.
 from __future__ import annotations
 
 import math
+from itertools import pairwise
 
 import pymunk
 
@@ -47,7 +48,12 @@ _COLLISION_SLOP = 0.001
 
 
 class RingDynamics:
-    """One ball in a static pymunk space of walls; forces are set per step, drag acts in pymunk."""
+    """One ball in a static pymunk space of walls; forces are set per step, drag acts in pymunk.
+
+    pymunk keeps state that its API neither shows nor pickles (a body's position-correction velocity,
+    left over from the last wall contact), so a reset builds a new ball, and a pickled copy re-simulates
+    the episode from its start with the same actions: both are then exact, wall contacts included.
+    """
 
     def __init__(self, geometry: RingGeometry):
         self.geometry = geometry
@@ -58,26 +64,25 @@ class RingDynamics:
         self._space.damping = math.exp(-DRAG_RATE)  # fraction of velocity kept per second
         self._space.collision_slop = _COLLISION_SLOP
         self._space.add(*_wall_segments(self._space.static_body, geometry))
-        self._body = pymunk.Body(BALL_MASS, pymunk.moment_for_circle(BALL_MASS, 0.0, geometry.ball_radius))
-        self._ball = pymunk.Circle(self._body, geometry.ball_radius)
+        self._body: pymunk.Body | None = None
+        self._ball: pymunk.Circle | None = None
+        self._start = (geometry.centre_radii[0], 0.0)
+        self._actions: list[tuple[float, float]] = []
+        self.reset(*self._start)
+
+    def reset(self, x: float, y: float) -> None:
+        """Put a new ball at rest at (x, y) [m]; nothing of the previous ball's contacts survives."""
+        if self._body is not None:
+            self._space.remove(self._body, self._ball)
+        radius = self.geometry.ball_radius
+        self._body = pymunk.Body(BALL_MASS, pymunk.moment_for_circle(BALL_MASS, 0.0, radius))
+        self._body.position = (x, y)
+        self._ball = pymunk.Circle(self._body, radius)
         self._ball.elasticity = 0.0
         self._ball.friction = 0.0
         self._space.add(self._body, self._ball)
-
-    def reset(self, x: float, y: float) -> None:
-        """Put the ball at rest at (x, y) [m], with no contact history.
-
-        Removing and re-adding the ball drops pymunk's cached contacts (the only state beyond the ball's
-        own), so a reset makes the trajectory independent of earlier episodes, as a fresh space would.
-        """
-        self._space.remove(self._body, self._ball)
-        self._body.position = (x, y)
-        self._body.velocity = (0.0, 0.0)
-        self._body.angle = 0.0
-        self._body.angular_velocity = 0.0
-        self._body.force = (0.0, 0.0)
-        self._body.torque = 0.0
-        self._space.add(self._body, self._ball)
+        self._start = (x, y)
+        self._actions.clear()
 
     def ring(self, x: float, y: float) -> int:
         """Ring index (1..3) of a ball centred at (x, y), by radius (the walls sit on the ring borders)."""
@@ -87,6 +92,7 @@ class RingDynamics:
     def step(self, ax: float, ay: float) -> tuple[float, float, float, float]:
         """Advance one env step under action (ax, ay) in [-1, 1]; returns (x, y, vx, vy) [m, m/s]."""
         body, space = self._body, self._space
+        self._actions.append((ax, ay))
         for _ in range(SUBSTEPS):
             x, y = body.position
             r = math.sqrt(x * x + y * y)
@@ -105,14 +111,13 @@ class RingDynamics:
         return x, y, vx, vy
 
     def __getstate__(self) -> dict:
-        return {"geometry": self.geometry, "state": self.state}
+        return {"geometry": self.geometry, "start": self._start, "actions": list(self._actions)}
 
     def __setstate__(self, state: dict) -> None:
-        # pymunk contact caches are not carried over: a copy made mid-contact may drift by float round-off.
         self.__init__(state["geometry"])
-        x, y, vx, vy = state["state"]
-        self.reset(x, y)
-        self._body.velocity = (vx, vy)
+        self.reset(*state["start"])
+        for ax, ay in state["actions"]:
+            self.step(ax, ay)
 
 
 def _wall_segments(static_body: pymunk.Body, geometry: RingGeometry) -> list[pymunk.Segment]:
@@ -124,7 +129,7 @@ def _wall_segments(static_body: pymunk.Body, geometry: RingGeometry) -> list[pym
             (radius * math.cos(start + extent * i / n), radius * math.sin(start + extent * i / n))
             for i in range(n + 1)
         ]
-        for a, b in zip(points[:-1], points[1:]):
+        for a, b in pairwise(points):
             seg = pymunk.Segment(static_body, a, b, geometry.wall_half_thickness)
             seg.elasticity = 0.0
             seg.friction = 0.0

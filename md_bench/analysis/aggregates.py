@@ -1,0 +1,165 @@
+"""Aggregates across tasks on normalised final scores, with rliable (Agarwal et al., 2021).
+
+rliable's data contract: per method a matrix of final scores, runs x tasks. Scores are normalised per task,
+by default by the reference method's maximum return (the same M_task as the threshold tables), or min-max by
+a user table `task,min,max`. rliable needs the same number of runs on every task of a method, so a method
+with uneven seed counts keeps its first n seeds on every task (n = its smallest count), and only tasks every
+method has are used; the notes say what was dropped. Every bootstrap uses `numpy.random.RandomState(seed)`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from md_bench.analysis.curves import seed_key
+from md_bench.analysis.labels import canonical_task, order_methods, order_tasks
+from md_bench.analysis.stats import final_returns
+from md_bench.errors import UserError
+
+__all__ = [
+    "METRICS",
+    "aggregate_metrics",
+    "improvement_pairs",
+    "interval_estimates",
+    "performance_profiles",
+    "probability_of_improvement",
+    "read_norm_table",
+    "score_matrices",
+]
+
+METRICS: tuple[str, ...] = ("Median", "IQM", "Mean", "Optimality Gap")
+
+
+def read_norm_table(path: Path) -> dict[str, tuple[float, float]]:
+    """Min-max normalisation table: CSV `task,min,max`, one row per task."""
+    try:
+        df = pd.read_csv(path, dtype=str, keep_default_na=False)
+    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as e:
+        raise UserError(
+            f"{path}: not a readable CSV normalisation table ({str(e).splitlines()[0]})"
+        ) from None
+    missing = [c for c in ("task", "min", "max") if c not in df.columns]
+    if missing:
+        raise UserError(f"{path}: missing column(s) {', '.join(missing)}; need task,min,max")
+    out = {}
+    for i, row in df.iterrows():
+        try:
+            lo, hi = float(row["min"]), float(row["max"])
+        except ValueError:
+            raise UserError(f"{path}: line {i + 2}: min and max must be numbers") from None
+        if not hi > lo:
+            raise UserError(f"{path}: line {i + 2}: max must be greater than min for task {row['task']}")
+        out[canonical_task(row["task"].strip())] = (lo, hi)
+    return out
+
+
+def score_matrices(
+    curves: pd.DataFrame,
+    final_window: float,
+    ref_max: dict[str, float] | None = None,
+    minmax: dict[str, tuple[float, float]] | None = None,
+) -> tuple[dict[str, np.ndarray], list[str], list[str]]:
+    """Normalised final scores per method (runs x tasks), the tasks used, and notes on what was dropped."""
+    if minmax is None and ref_max is None:
+        raise UserError("normalisation needs the reference method's maxima or a --norm-table")
+    if minmax is not None:
+        scale = dict(minmax)
+    else:  # score / M_task; a task whose maximum is not positive cannot be normalised this way
+        scale = {t: (0.0, m) for t, m in (ref_max or {}).items() if m > 0}
+    methods = order_methods(curves["algo"].unique())
+    have = curves.groupby("algo")["task"].agg(lambda s: set(s))
+    tasks = [
+        t for t in order_tasks(curves["task"].unique()) if t in scale and all(t in have[m] for m in methods)
+    ]
+    notes = []
+    dropped = sorted(set(curves["task"]) - set(tasks))
+    if dropped:
+        notes.append(f"Aggregates leave out tasks that lack a normaliser or a method: {', '.join(dropped)}.")
+    if not tasks:
+        raise UserError("no task has every method and a normaliser; nothing to aggregate")
+    finals = {
+        (str(a), str(t)): final_returns(g, final_window) for (a, t), g in curves.groupby(["algo", "task"])
+    }
+    matrices = {}
+    for m in methods:
+        n = min(len(finals[(m, t)]) for t in tasks)
+        cols = []
+        for t in tasks:
+            seeds = sorted(finals[(m, t)].index, key=seed_key)
+            if len(seeds) > n:
+                notes.append(
+                    f"{m} on {t}: uses seeds {', '.join(seeds[:n])} of {len(seeds)} "
+                    f"(rliable needs {n} runs on every task)"
+                )
+            lo, hi = scale[t]
+            cols.append((finals[(m, t)].loc[seeds[:n]].to_numpy() - lo) / (hi - lo))
+        matrices[m] = np.stack(cols, axis=1)
+    return matrices, tasks, notes
+
+
+def aggregate_metrics(scores: np.ndarray) -> np.ndarray:
+    """Median, IQM, mean and optimality gap (gamma = 1) of a runs x tasks matrix, in METRICS order."""
+    from rliable import metrics
+
+    return np.array(
+        [
+            metrics.aggregate_median(scores),
+            metrics.aggregate_iqm(scores),
+            metrics.aggregate_mean(scores),
+            metrics.aggregate_optimality_gap(scores),
+        ]
+    )
+
+
+def interval_estimates(
+    matrices: dict[str, np.ndarray], reps: int, seed: int = 0, confidence: float = 0.95
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Point estimates [4] and stratified-bootstrap CIs [2, 4] of METRICS per method."""
+    from rliable import library
+
+    return library.get_interval_estimates(
+        matrices,
+        aggregate_metrics,
+        reps=reps,
+        confidence_interval_size=confidence,
+        random_state=np.random.RandomState(seed),
+    )
+
+
+def performance_profiles(
+    matrices: dict[str, np.ndarray], taus: np.ndarray, reps: int, seed: int = 0
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Score distributions (fraction of runs with normalised score > tau) and their CIs.
+
+    rliable's `create_performance_profile` takes no random state, so the same profile function goes through
+    `get_interval_estimates` with one.
+    """
+    from rliable import library
+
+    def profile(scores: np.ndarray) -> np.ndarray:
+        return library.score_distributions(scores, taus)
+
+    return library.get_interval_estimates(
+        matrices, profile, reps=reps, random_state=np.random.RandomState(seed)
+    )
+
+
+def improvement_pairs(methods: list[str], md_prefix: str = "md") -> list[tuple[str, str]]:
+    """(MD variant, baseline) for every MD variant and every other method."""
+    md = [m for m in methods if m.startswith(md_prefix)]
+    return [(x, y) for x in md for y in methods if not y.startswith(md_prefix)]
+
+
+def probability_of_improvement(
+    matrices: dict[str, np.ndarray], pairs: list[tuple[str, str]], reps: int, seed: int = 0
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """P(X > Y) averaged over tasks for each pair `X,Y`, with stratified independent bootstrap CIs."""
+    from rliable import library, metrics
+
+    data = {f"{x},{y}": [matrices[x], matrices[y]] for x, y in pairs}
+    return library.get_interval_estimates(
+        data, metrics.probability_of_improvement, reps=reps, random_state=np.random.RandomState(seed)
+    )

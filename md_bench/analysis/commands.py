@@ -1,0 +1,182 @@
+"""`md-bench tables` and `md-bench plots`: argument parsing only; the work is in the library modules.
+
+Heavy imports (pandas, matplotlib, rliable) happen inside the command functions so `md-bench --help` stays
+fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from md_bench.errors import UserError
+
+__all__ = ["parse_steps", "register", "run_plots", "run_tables"]
+
+_CURVES_HELP = (
+    "a results directory of runs (any depth), a tidy CSV algo,task,seed,step,return, or a DreamerV3 "
+    "scores file (.json/.json.gz)"
+)
+_SOURCE_HELP = "'paper' (the paper's reported tables), " + _CURVES_HELP
+
+
+def parse_steps(text: str) -> float:
+    """Env steps from `500000`, `5e5`, `500k` or `0.5M`."""
+    t = str(text).strip().lower()
+    scale = {"k": 1e3, "m": 1e6}.get(t[-1:], 1.0)
+    try:
+        value = float(t[:-1] if scale != 1.0 else t) * scale
+    except ValueError:
+        raise UserError(
+            f"{text!r} is not a number of env steps (examples: 1000000, 1e6, 1000k, 1M)"
+        ) from None
+    if not value > 0:
+        raise UserError(f"env steps must be > 0, got {text!r}")
+    return value
+
+
+def _percents(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(p) for p in text.split(",") if p.strip())
+    except ValueError:
+        raise UserError(
+            f"--thresholds must be comma-separated percentages like 90,85,80,75, got {text!r}"
+        ) from None
+    if not values or not all(0 < p <= 100 for p in values):
+        raise UserError(f"--thresholds must be percentages in (0, 100], got {text!r}")
+    return values
+
+
+def _common(p: argparse.ArgumentParser, default_out: str) -> None:
+    from_curves = p.add_argument_group("curves (results directory, CSV or scores file)")
+    p.add_argument(
+        "--out", type=Path, default=Path(default_out), help=f"output directory (default {default_out})"
+    )
+    from_curves.add_argument(
+        "--include-partial",
+        action="store_true",
+        help="include runs that are not done (status running/failed, or shorter seeds in "
+        "files); by default they are excluded and listed",
+    )
+    from_curves.add_argument(
+        "--curve",
+        choices=("eval", "scores"),
+        default="eval",
+        help="run directories: eval.csv (mode policy, default) or scores.csv (training episodes)",
+    )
+    from_curves.add_argument(
+        "--reference",
+        default="dreamerv3",
+        help="method whose maximum defines thresholds and normalised scores (default dreamerv3)",
+    )
+    from_curves.add_argument(
+        "--ref-max",
+        choices=("mean-curve", "per-seed"),
+        default="mean-curve",
+        help="reference maximum: max of its seed-mean curve (default) or mean of per-seed maxima",
+    )
+    from_curves.add_argument(
+        "--smooth",
+        type=int,
+        default=1,
+        help="trailing moving average over this many grid points before maxima and hitting "
+        "steps (default 1 = none)",
+    )
+    from_curves.add_argument(
+        "--grid-step",
+        type=parse_steps,
+        default=None,
+        help="spacing of the common step grid seeds are interpolated onto (default: median "
+        "logged spacing of each task)",
+    )
+    from_curves.add_argument(
+        "--final-window",
+        type=float,
+        default=0.1,
+        help="final return = mean over the last FRAC of a seed's steps (default 0.1; 0 = last point)",
+    )
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add `tables` and `plots` to the md-bench CLI."""
+    t = subparsers.add_parser(
+        "tables",
+        help="the paper's tables (performance, thresholds, speedups) from SOURCE",
+        description="Performance, threshold (90/85/80/75%%) and speedup tables.",
+    )
+    t.add_argument("source", nargs="?", default="results/runs", help=_SOURCE_HELP + " (default results/runs)")
+    t.add_argument(
+        "--format",
+        choices=("latex", "markdown", "csv"),
+        default="markdown",
+        help="file format written to --out (the terminal always gets Markdown)",
+    )
+    t.add_argument(
+        "--thresholds",
+        type=_percents,
+        default=(90.0, 85.0, 80.0, 75.0),
+        help="percentages of the reference's maximum (default 90,85,80,75)",
+    )
+    t.add_argument(
+        "--hit",
+        choices=("mean-curve", "per-seed"),
+        default="mean-curve",
+        help="hitting step of the seed-mean curve (default) or mean +- std of per-seed hitting steps",
+    )
+    t.add_argument(
+        "--na",
+        choices=("exclude", "budget"),
+        default="exclude",
+        help="speedups: leave out tasks with N/A (default) or count N/A at the budget",
+    )
+    t.add_argument(
+        "--budget",
+        type=parse_steps,
+        default=None,
+        help="budget in env steps for --na budget (default: run.json budget / the longest curve of "
+        "each task; paper: its largest table entry)",
+    )
+    t.add_argument("--ddof", type=int, choices=(0, 1), default=0, help="std over seeds: ddof (default 0)")
+    t.add_argument("--claims", action="store_true", help="recompute the paper's headline claims")
+    t.add_argument(
+        "--paper-dir", type=Path, default=None, help="where the paper's CSVs are (default results/paper)"
+    )
+    _common(t, "results/tables")
+    t.set_defaults(func=run_tables)
+
+    p = subparsers.add_parser(
+        "plots",
+        help="learning curves and rliable aggregates (PNG and PDF) from SOURCE",
+        description="Learning curves per task and rliable aggregates across tasks.",
+    )
+    p.add_argument("source", nargs="?", default="results/runs", help=_CURVES_HELP + " (default results/runs)")
+    p.add_argument("--reps", type=int, default=2000, help="bootstrap resamples (default 2000)")
+    p.add_argument("--seed", type=int, default=0, help="random state of every bootstrap (default 0)")
+    p.add_argument(
+        "--band",
+        choices=("ci", "std"),
+        default="ci",
+        help="learning-curve band: 95%% bootstrap CI of the seed mean (default) or +- std",
+    )
+    p.add_argument(
+        "--norm-table",
+        type=Path,
+        default=None,
+        help="CSV task,min,max: min-max normalisation (default: divide by the reference's maximum)",
+    )
+    _common(p, "results/plots")
+    p.set_defaults(func=run_plots)
+
+
+def run_tables(args: argparse.Namespace) -> int:
+    """Write the tables in --format to --out and print them as Markdown."""
+    from md_bench.analysis.reports import tables_report
+
+    return tables_report(args)
+
+
+def run_plots(args: argparse.Namespace) -> int:
+    """Write learning curves and aggregate figures (PNG, PDF) and their numbers (CSV) to --out."""
+    from md_bench.analysis.reports import plots_report
+
+    return plots_report(args)

@@ -1,0 +1,124 @@
+"""Tables as Markdown, LaTeX (the paper's layout: booktabs, small caps, bold best, underlined second), CSV."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+
+from md_bench.analysis.labels import method_label, task_label
+from md_bench.analysis.tables import Cell, Table
+
+__all__ = ["FORMATS", "SUFFIX", "render", "to_csv", "to_latex", "to_markdown"]
+
+FORMATS: tuple[str, ...] = ("latex", "markdown", "csv")
+SUFFIX: dict[str, str] = {"latex": ".tex", "markdown": ".md", "csv": ".csv"}
+
+_LATEX_LABELS = {"performance": "table-performance-comparison"}
+
+
+def _number(value: float, table: Table) -> str:
+    return f"{value:.{table.decimals}f}{table.unit}"
+
+
+def cell_text(cell: Cell, table: Table, pm: str = "±") -> str:
+    """The printed text of a cell without its mark: `401.2 ± 4.6`, `763.5k`, `N/A`, `-` (missing)."""
+    if cell.status == "na":
+        return "N/A"
+    if not cell.ok or math.isnan(cell.value):
+        return "-"
+    text = _number(cell.value, table)
+    if cell.std is not None:
+        text += f" {pm} {_number(cell.std, table)}"
+    return text + (f" ({cell.note})" if cell.note else "")
+
+
+def _rows(table: Table) -> list[tuple[str, dict[str, Cell]]]:
+    body = [(task_label(t), {m: table.cell(t, m) for m in table.methods}) for t in table.tasks]
+    return body + table.summary
+
+
+def to_markdown(table: Table) -> str:
+    """A GitHub table: **bold** best, <u>underlined</u> second, footer lines as notes."""
+    heads = [" ".join(p for p in method_label(m) if p) for m in table.methods]
+    lines = [f"**{table.title}**", "", "| Task | " + " | ".join(heads) + " |", "|---|" + "---:|" * len(heads)]
+    for i, (label, row) in enumerate(_rows(table)):
+        if i >= len(table.tasks):
+            label = f"**{label}**"
+        texts = []
+        for m in table.methods:
+            cell = row.get(m, Cell(status="missing"))
+            text = cell_text(cell, table)
+            texts.append({"bold": f"**{text}**", "underline": f"<u>{text}</u>"}.get(cell.marker, text))
+        lines.append(f"| {label} | " + " | ".join(texts) + " |")
+    lines += [""] + [f"- {line}" for line in table.footer]
+    return "\n".join(lines) + "\n"
+
+
+def _latex_escape(text: str) -> str:
+    for a, b in (("\\", r"\textbackslash{}"), ("&", r"\&"), ("%", r"\%"), ("_", r"\_"), ("#", r"\#")):
+        text = text.replace(a, b)
+    return text
+
+
+def _latex_head(method: str) -> str:
+    first, second = method_label(method)
+    if second is None:
+        return rf"\textbf{{{_latex_escape(first)}}}"
+    return rf"\shortstack{{\textbf{{{_latex_escape(first)}}} \\ {_latex_escape(second)}}}"
+
+
+def to_latex(table: Table) -> str:
+    """The paper's table layout; footer lines become LaTeX comments under the table."""
+    label = _LATEX_LABELS.get(table.key, "table-" + table.key.replace("_", "-"))
+    lines = [
+        r"\begin{table}[H]",
+        rf"\caption{{{_latex_escape(table.title)}}}",
+        rf"\label{{{label}}}",
+        r"\begin{center}",
+        r"\scriptsize",
+        r"\begin{sc}",
+        r"\begin{tabular}{l" + "c" * len(table.methods) + "}",
+        r"\toprule",
+        "Task & " + " & ".join(_latex_head(m) for m in table.methods) + r" \\",
+        r"\midrule",
+    ]
+    for i, (name, row) in enumerate(_rows(table)):
+        if i == len(table.tasks) and table.summary:
+            lines.append(r"\midrule")
+        name = _latex_escape(name)
+        if i >= len(table.tasks):
+            name = rf"\textbf{{{name}}}"
+        texts = []
+        for m in table.methods:
+            cell = row.get(m, Cell(status="missing"))
+            text = cell_text(cell, table, pm=r"$\pm$")  # digits, k, x, N/A, (k/n): nothing to escape
+            texts.append(
+                {"bold": rf"\textbf{{{text}}}", "underline": rf"\underline{{{text}}}"}.get(cell.marker, text)
+            )
+        lines.append(f"{name} & " + " & ".join(texts) + r" \\")
+    lines += [r"\bottomrule", r"\end{tabular}", r"\end{sc}", r"\end{center}", r"\end{table}"]
+    lines += [f"% {line}" for line in table.footer]
+    return "\n".join(lines) + "\n"
+
+
+def to_csv(table: Table) -> str:
+    """Tidy rows `task,method,mean,std,marker,note` (the schema of `results/paper/`; N/A kept as N/A)."""
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(["task", "method", "mean", "std", "marker", "note"])
+    rows = [(t, {m: table.cell(t, m) for m in table.methods}) for t in table.tasks] + table.summary
+    for task, row in rows:
+        for m in table.methods:
+            cell = row.get(m, Cell(status="missing"))
+            if cell.status == "missing":
+                continue
+            mean = "N/A" if cell.status == "na" else f"{cell.value:.{table.decimals}f}"
+            std = "" if cell.std is None or not cell.ok else f"{cell.std:.{table.decimals}f}"
+            writer.writerow([task, m, mean, std, cell.marker, cell.note])
+    return buf.getvalue()
+
+
+def render(table: Table, fmt: str) -> str:
+    """`table` in one of FORMATS."""
+    return {"latex": to_latex, "markdown": to_markdown, "csv": to_csv}[fmt](table)

@@ -1,0 +1,86 @@
+"""Observation decoders from the latent feature: transposed CNN for images, MLP for vectors (V3 App. B).
+
+They return the mean in the preprocessed space (images ``x/255 - 0.5``, vectors symlog space when the
+world model uses symlog-MSE); the world model wraps it in the configured output distribution.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from md_bench.nn.encoders import conv_padding
+from md_bench.nn.layers import MLP, ChannelLayerNorm, activation, init_, output_linear
+
+__all__ = ["CNNDecoder", "DecoderConfig", "MLPDecoder"]
+
+
+@dataclass
+class DecoderConfig:
+    """Decoder sizes and output distributions."""
+
+    cnn_depth: int = 32  # channels of the last hidden transposed conv; doubled towards the input (256 at 4x4)
+    cnn_kernels: tuple[int, ...] = (4, 4, 4, 4)  # one stride-2 transposed conv per entry
+    cnn_padding: str = "same"  # "same" doubles the resolution exactly (V3); "valid" starts from 1x1 (V2)
+    mlp_units: int = 1024  # width of the vector decoder
+    mlp_layers: int = 5  # depth of the vector decoder
+    image_dist: str = "mse"  # "mse": squared error summed over pixels (V3); "gaussian": Normal(mu, 1) (V2)
+    vector_dist: str = "symlog_mse"  # "symlog_mse" (V3), "mse" or "gaussian" (V2)
+    norm: str = "layer"  # "layer" (V3) or "none" (V2)
+    act: str = "silu"  # "silu" (V3) or "elu" (V2)
+    outscale: float = 1.0  # init scale of the output layer
+
+
+class CNNDecoder(nn.Module):
+    """Linear to a (minres x minres x 2^(n-1) depth) grid, then n stride-2 transposed convs up to the image."""
+
+    def __init__(self, feat_dim: int, shape: tuple[int, int, int], cfg: DecoderConfig):
+        super().__init__()
+        height, width, channels = shape
+        stages = len(cfg.cnn_kernels)
+        self.minres = height // 2**stages if cfg.cnn_padding == "same" else 1
+        self.start_ch = cfg.cnn_depth * 2 ** (stages - 1)
+        self.inp = init_(nn.Linear(feat_dim, self.minres * self.minres * self.start_ch))
+        layers: list[nn.Module] = []
+        in_ch = self.start_ch
+        for i, kernel in enumerate(cfg.cnn_kernels):
+            last = i == stages - 1
+            out_ch = channels if last else cfg.cnn_depth * 2 ** (stages - 2 - i)
+            conv = nn.ConvTranspose2d(in_ch, out_ch, kernel, stride=2,
+                                      padding=conv_padding(kernel, cfg.cnn_padding), bias=last or cfg.norm == "none")
+            if last:
+                layers.append(init_(conv, dist="uniform", scale=cfg.outscale))
+            else:
+                layers += [init_(conv), ChannelLayerNorm(out_ch) if cfg.norm == "layer" else nn.Identity(),
+                           activation(cfg.act)]
+            in_ch = out_ch
+        self.net = nn.Sequential(*layers).to(memory_format=torch.channels_last)
+        self.shape = shape
+        with torch.no_grad():
+            out = self.net(torch.zeros(1, self.start_ch, self.minres, self.minres))
+        if tuple(out.shape[1:]) != (channels, height, width):
+            raise ValueError(f"decoder kernels {cfg.cnn_kernels} with {cfg.cnn_padding!r} padding give "
+                             f"{tuple(out.shape[1:])}, not the image shape {(channels, height, width)}")
+
+    def forward(self, feat: torch.Tensor) -> torch.Tensor:
+        """[..., F] -> [..., H, W, C]."""
+        batch = feat.shape[:-1]
+        x = self.inp(feat.reshape(-1, feat.shape[-1]))
+        x = x.reshape(-1, self.minres, self.minres, self.start_ch).permute(0, 3, 1, 2)  # channels_last view
+        x = self.net(x)
+        return x.permute(0, 2, 3, 1).reshape(*batch, *self.shape)
+
+
+class MLPDecoder(nn.Module):
+    """Dense blocks then a linear output of the vector's size."""
+
+    def __init__(self, feat_dim: int, out_dim: int, cfg: DecoderConfig):
+        super().__init__()
+        self.net = MLP(feat_dim, cfg.mlp_units, cfg.mlp_layers, cfg.norm, cfg.act)
+        self.out = output_linear(self.net.out_dim, out_dim, cfg.outscale)
+
+    def forward(self, feat: torch.Tensor) -> torch.Tensor:
+        """[..., F] -> [..., D]."""
+        return self.out(self.net(feat))

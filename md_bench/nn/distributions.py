@@ -1,0 +1,280 @@
+"""Output types of every head: one small interface so world models and learners never branch on the head kind.
+
+Each distribution offers ``pred()`` (the point prediction in target space), ``mode``, ``loss(target)``
+(negative log-likelihood up to constants, summed over event dimensions), ``sample()``, ``log_prob(x)`` and
+``entropy()``. Parameters are cast to fp32 on construction so losses stay in fp32 under bf16 autocast.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import torch
+import torch.nn.functional as F
+
+from md_bench.nn.transforms import symexp, symlog
+
+__all__ = [
+    "MSE",
+    "Bernoulli",
+    "Distribution",
+    "Gaussian",
+    "OneHotCategorical",
+    "SymlogMSE",
+    "TwoHot",
+    "symexp_bins",
+    "symlog_bins",
+    "twohot_encode",
+]
+
+Transform = Callable[[torch.Tensor], torch.Tensor]
+
+
+def _identity(x: torch.Tensor) -> torch.Tensor:
+    return x
+
+
+def _sum_last(x: torch.Tensor, ndims: int) -> torch.Tensor:
+    return x.sum(dim=tuple(range(-ndims, 0))) if ndims else x
+
+
+class Distribution:
+    """The interface; subclasses override what is defined for them."""
+
+    def pred(self) -> torch.Tensor:
+        """Point prediction in the target's own space."""
+        raise NotImplementedError
+
+    @property
+    def mode(self) -> torch.Tensor:
+        """Most likely value (straight-through for one-hot categoricals)."""
+        return self.pred()
+
+    def loss(self, target: torch.Tensor) -> torch.Tensor:
+        """Per-element training loss; equals ``-log_prob(target)`` up to constants."""
+        return -self.log_prob(target)
+
+    def sample(self) -> torch.Tensor:
+        """A sample, reparameterised where the distribution allows it."""
+        raise NotImplementedError
+
+    def log_prob(self, x: torch.Tensor) -> torch.Tensor:
+        """Log-likelihood of ``x`` summed over event dimensions."""
+        raise NotImplementedError
+
+    def entropy(self) -> torch.Tensor:
+        """Entropy summed over event dimensions."""
+        raise NotImplementedError
+
+
+# --- regression ---------------------------------------------------------------------------------------------
+
+
+class MSE(Distribution):
+    """Squared error summed over ``event_ndims`` trailing dims (V3 image decoder: sum over H, W, C)."""
+
+    def __init__(self, mean: torch.Tensor, event_ndims: int = 0, squash: Transform = _identity,
+                 unsquash: Transform = _identity):
+        self.mean = mean.float()
+        self.event_ndims = event_ndims
+        self._squash, self._unsquash = squash, unsquash
+
+    def pred(self) -> torch.Tensor:
+        return self._unsquash(self.mean)
+
+    def loss(self, target: torch.Tensor) -> torch.Tensor:
+        return _sum_last((self.mean - self._squash(target.float())) ** 2, self.event_ndims)
+
+    def log_prob(self, x: torch.Tensor) -> torch.Tensor:
+        return -self.loss(x)
+
+    def sample(self) -> torch.Tensor:
+        return self.pred()
+
+
+class SymlogMSE(MSE):
+    """MSE in symlog space; the prediction is symexp of the output (V3 vector decoder)."""
+
+    def __init__(self, mean: torch.Tensor, event_ndims: int = 0):
+        super().__init__(mean, event_ndims, squash=symlog, unsquash=symexp)
+
+
+class Gaussian(Distribution):
+    """Diagonal Normal; reparameterised samples (V2 heads, and the V3 continuous actor Normal(tanh mu, sigma))."""
+
+    def __init__(self, mean: torch.Tensor, std: torch.Tensor | float = 1.0, event_ndims: int = 0):
+        self.mean = mean.float()
+        self.std = torch.as_tensor(std, device=self.mean.device).float().expand_as(self.mean)
+        self.event_ndims = event_ndims
+
+    def pred(self) -> torch.Tensor:
+        return self.mean
+
+    def sample(self) -> torch.Tensor:
+        return self.mean + self.std * torch.randn_like(self.mean)
+
+    def log_prob(self, x: torch.Tensor) -> torch.Tensor:
+        z = (x.float() - self.mean) / self.std
+        return _sum_last(-0.5 * z**2 - torch.log(self.std) - 0.5 * math.log(2 * math.pi), self.event_ndims)
+
+    def entropy(self) -> torch.Tensor:
+        return _sum_last(0.5 + 0.5 * math.log(2 * math.pi) + torch.log(self.std), self.event_ndims)
+
+
+# --- two-hot over bins (DreamerV3 Sec. 2, "critic learning" / reward head) ----------------------------------
+
+
+def symlog_bins(num: int = 255, low: float = -20.0, high: float = 20.0,
+                device: torch.device | str | None = None) -> torch.Tensor:
+    """V3-23 bins: evenly spaced in symlog space; targets are symlog-ed before the two-hot encoding."""
+    return torch.linspace(low, high, num, device=device)
+
+
+def symexp_bins(num: int = 255, low: float = -20.0, high: float = 20.0,
+                device: torch.device | str | None = None) -> torch.Tensor:
+    """V3-24 bins: symexp of a symmetric grid; targets are encoded in raw space."""
+    return symexp(torch.linspace(low, high, num, device=device))
+
+
+def twohot_encode(x: torch.Tensor, bins: torch.Tensor) -> torch.Tensor:
+    """Weights on the two bins around ``x`` that sum to one and whose bin average is ``x`` (clipped to range).
+
+    ``x`` [...] -> [..., K]. This is the function :meth:`TwoHot.loss` uses.
+    """
+    x = x.float().clamp(bins[0], bins[-1])
+    below = (torch.searchsorted(bins, x.contiguous(), right=True) - 1).clamp(0, len(bins) - 2)
+    above = below + 1
+    w_above = ((x - bins[below]) / (bins[above] - bins[below])).clamp(0.0, 1.0)
+    out = torch.zeros(*x.shape, len(bins), device=x.device, dtype=torch.float32)
+    out.scatter_(-1, below.unsqueeze(-1), (1.0 - w_above).unsqueeze(-1))
+    out.scatter_add_(-1, above.unsqueeze(-1), w_above.unsqueeze(-1))
+    return out
+
+
+def _bin_average(probs: torch.Tensor, bins: torch.Tensor) -> torch.Tensor:
+    """Sum of probs * bins, added pairwise from the outside in when the grid is symmetric (odd K).
+
+    Pairing bin i with bin K-1-i makes the prediction exactly 0 for symmetric (e.g. uniform) probabilities,
+    so zero-initialised reward and critic heads start at exactly 0 (the reason danijar's TwoHot sums this way).
+    """
+    k = bins.shape[0]
+    if k % 2 == 0:
+        return (probs * bins).sum(-1)
+    m = k // 2
+    weighted = probs * bins
+    lower = weighted[..., :m].flip(-1)
+    upper = weighted[..., m + 1:]
+    return weighted[..., m] + (lower + upper).sum(-1)
+
+
+class TwoHot(Distribution):
+    """Categorical over fixed bins trained with two-hot cross-entropy (V3 reward and critic heads).
+
+    ``squash`` maps targets into bin space and ``unsquash`` maps the expected bin back: symlog/symexp with
+    :func:`symlog_bins` (V3-23), identity with :func:`symexp_bins` (V3-24).
+    """
+
+    def __init__(self, logits: torch.Tensor, bins: torch.Tensor, squash: Transform = symlog,
+                 unsquash: Transform = symexp):
+        self.logits = logits.float()
+        self.bins = bins
+        self._squash, self._unsquash = squash, unsquash
+
+    @property
+    def probs(self) -> torch.Tensor:
+        return torch.softmax(self.logits, -1)
+
+    def pred(self) -> torch.Tensor:
+        return self._unsquash(_bin_average(self.probs, self.bins))
+
+    def loss(self, target: torch.Tensor) -> torch.Tensor:
+        weights = twohot_encode(self._squash(target.float()), self.bins)
+        return -(weights * torch.log_softmax(self.logits, -1)).sum(-1)
+
+    def log_prob(self, x: torch.Tensor) -> torch.Tensor:
+        return -self.loss(x)
+
+    def sample(self) -> torch.Tensor:
+        idx = torch.multinomial(self.probs.reshape(-1, self.bins.shape[0]), 1).reshape(self.logits.shape[:-1])
+        return self._unsquash(self.bins[idx])
+
+    def entropy(self) -> torch.Tensor:
+        logp = torch.log_softmax(self.logits, -1)
+        return -(logp.exp() * logp).sum(-1)
+
+
+# --- binary and categorical ---------------------------------------------------------------------------------
+
+
+class Bernoulli(Distribution):
+    """Binary outcome from a logit (continue head: target 1 - is_terminal)."""
+
+    def __init__(self, logits: torch.Tensor):
+        self.logits = logits.float()
+
+    @property
+    def mean(self) -> torch.Tensor:
+        return torch.sigmoid(self.logits)
+
+    def pred(self) -> torch.Tensor:
+        return (self.logits > 0).float()
+
+    def loss(self, target: torch.Tensor) -> torch.Tensor:
+        return F.binary_cross_entropy_with_logits(self.logits, target.float(), reduction="none")
+
+    def log_prob(self, x: torch.Tensor) -> torch.Tensor:
+        return -self.loss(x)
+
+    def sample(self) -> torch.Tensor:
+        return torch.bernoulli(self.mean)
+
+    def entropy(self) -> torch.Tensor:
+        p = self.mean
+        return F.binary_cross_entropy_with_logits(self.logits, p, reduction="none")
+
+
+class OneHotCategorical(Distribution):
+    """Categorical over the last axis with straight-through one-hot samples (V3: latents and discrete actor).
+
+    ``unimix`` mixes the softmax with a uniform distribution, probs = (1 - u) softmax + u / K, so no class
+    has probability below u / K (V3 Sec. 2, "unimix" 1%). ``event_ndims`` further trailing axes are summed in
+    ``log_prob``/``entropy``/``kl`` (1 for the RSSM's [..., 32 latents, 32 classes]).
+    """
+
+    def __init__(self, logits: torch.Tensor, unimix: float = 0.0, event_ndims: int = 0):
+        logits = logits.float()
+        if unimix > 0.0:
+            probs = (1.0 - unimix) * torch.softmax(logits, -1) + unimix / logits.shape[-1]
+            self.log_probs = torch.log(probs)
+            self.probs = probs
+        else:
+            self.log_probs = torch.log_softmax(logits, -1)
+            self.probs = self.log_probs.exp()
+        self.event_ndims = event_ndims
+
+    @property
+    def logits(self) -> torch.Tensor:
+        """Normalised log-probabilities (after unimix); what the RSSM stores in its state."""
+        return self.log_probs
+
+    def _straight_through(self, index: torch.Tensor) -> torch.Tensor:
+        one_hot = F.one_hot(index, self.probs.shape[-1]).to(self.probs.dtype)
+        return one_hot + (self.probs - self.probs.detach())  # value: exactly one-hot; gradient: d probs
+
+    def pred(self) -> torch.Tensor:
+        return self._straight_through(self.probs.argmax(-1))
+
+    def sample(self) -> torch.Tensor:
+        gumbel = -torch.empty_like(self.log_probs).exponential_().log()
+        return self._straight_through((self.log_probs + gumbel).argmax(-1))
+
+    def log_prob(self, x: torch.Tensor) -> torch.Tensor:
+        return _sum_last((x.float() * self.log_probs).sum(-1), self.event_ndims)
+
+    def entropy(self) -> torch.Tensor:
+        return _sum_last(-(self.probs * self.log_probs).sum(-1), self.event_ndims)
+
+    def kl(self, other: OneHotCategorical) -> torch.Tensor:
+        """KL(self || other) summed over classes and event dims."""
+        return _sum_last((self.probs * (self.log_probs - other.log_probs)).sum(-1), self.event_ndims)

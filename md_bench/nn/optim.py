@@ -1,0 +1,99 @@
+"""One optimiser per module with global-norm clipping (V3-23), or LaProp with adaptive clipping (V3-24).
+
+:class:`Optimizer` owns a parameter list: ``step(loss)`` back-propagates into those parameters only
+(``backward(inputs=...)``), so a loss that flows through other modules (the actor's loss through the world
+model and the critic) never leaves gradients on them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from torch import nn
+
+__all__ = ["LaProp", "OptimConfig", "Optimizer"]
+
+
+@dataclass
+class OptimConfig:
+    """One module's optimiser."""
+
+    kind: str = "adam"  # "adam" (V3-23) or "laprop" (V3-24: LaProp with adaptive gradient clipping)
+    lr: float = 1e-4  # learning rate
+    eps: float = 1e-8  # epsilon of the second-moment normalisation
+    clip: float = 1000.0  # global-norm gradient clip (adam); 0 disables
+    agc: float = 0.3  # adaptive clipping ratio |g| / max(|w|, 1e-3) per tensor (laprop only)
+    weight_decay: float = 0.0  # decoupled weight decay (V2 uses 1e-6)
+    beta1: float = 0.9  # first-moment decay
+    beta2: float = 0.999  # second-moment decay
+
+
+class LaProp(torch.optim.Optimizer):
+    """LaProp (Ziyin et al. 2020): normalise the gradient by its RMS first, then apply momentum.
+
+    With ``agc`` > 0 each tensor's gradient is first scaled so |g| <= agc * max(|w|, 1e-3) (Brock et al.
+    2021), as in the V3-24 optimiser chain (agc -> rms scaling -> momentum).
+    """
+
+    def __init__(self, params: Iterable[nn.Parameter], lr: float = 4e-5, betas: tuple[float, float] = (0.9, 0.999),
+                 eps: float = 1e-20, agc: float = 0.3, weight_decay: float = 0.0):
+        super().__init__(params, dict(lr=lr, betas=betas, eps=eps, agc=agc, weight_decay=weight_decay))
+
+    @torch.no_grad()
+    def step(self, closure: Any = None) -> None:  # noqa: D102
+        for group in self.param_groups:
+            beta1, beta2 = group["betas"]
+            for p in group["params"]:
+                if p.grad is None:
+                    continue
+                grad = p.grad
+                if group["agc"] > 0:
+                    limit = group["agc"] * torch.clamp(torch.linalg.vector_norm(p), min=1e-3)
+                    grad = grad * torch.clamp(limit / torch.clamp(torch.linalg.vector_norm(grad), min=1e-12), max=1.0)
+                state = self.state[p]
+                if not state:
+                    state["step"] = torch.zeros((), device=p.device)
+                    state["nu"] = torch.zeros_like(p)
+                    state["mu"] = torch.zeros_like(p)
+                state["step"] += 1
+                nu, mu, step = state["nu"], state["mu"], state["step"]
+                nu.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
+                normed = grad / (torch.sqrt(nu / (1 - beta2**step)) + group["eps"])
+                mu.mul_(beta1).add_(normed, alpha=1 - beta1)
+                if group["weight_decay"]:
+                    p.mul_(1 - group["lr"] * group["weight_decay"])
+                p.add_(mu / (1 - beta1**step), alpha=-group["lr"])
+
+
+class Optimizer:
+    """The optimiser of one parameter set: backward into it, clip, step; returns the pre-clip grad norm."""
+
+    def __init__(self, params: Iterable[nn.Parameter], cfg: OptimConfig):
+        self.params = [p for p in params if p.requires_grad]
+        self.cfg = cfg
+        if cfg.kind == "adam":
+            self.opt: torch.optim.Optimizer = torch.optim.AdamW(
+                self.params, lr=cfg.lr, eps=cfg.eps, betas=(cfg.beta1, cfg.beta2), weight_decay=cfg.weight_decay)
+        elif cfg.kind == "laprop":
+            self.opt = LaProp(self.params, lr=cfg.lr, betas=(cfg.beta1, cfg.beta2), eps=cfg.eps, agc=cfg.agc,
+                              weight_decay=cfg.weight_decay)
+        else:
+            raise ValueError(f"unknown optimiser {cfg.kind!r}; allowed: adam, laprop")
+
+    def step(self, loss: torch.Tensor, retain_graph: bool = False) -> torch.Tensor:
+        """Minimise ``loss`` w.r.t. this optimiser's parameters; returns the global grad norm before clipping."""
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward(inputs=self.params, retain_graph=retain_graph)
+        clip = self.cfg.clip if self.cfg.kind == "adam" and self.cfg.clip > 0 else float("inf")
+        norm = nn.utils.clip_grad_norm_(self.params, clip)
+        self.opt.step()
+        return norm.detach()
+
+    def state_dict(self) -> dict[str, Any]:
+        return self.opt.state_dict()
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.opt.load_state_dict(state)

@@ -1,0 +1,62 @@
+"""A minimal agent for testing the training loop's bookkeeping (not a learner)."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+
+@dataclass(frozen=True)
+class ProbeConfig:
+    lr: float = 0.1
+    nan_at_update: int = -1  # make the loss non-finite at this update (tests the failure path)
+
+    @classmethod
+    def preset(cls, name: str) -> ProbeConfig:
+        return cls()
+
+
+class ProbeAgent(nn.Module):
+    """Moves one weight towards the mean replayed reward; acts with torch's RNG."""
+
+    def __init__(self, cfg, obs_space, act_space, device):
+        super().__init__()
+        self.cfg, self.act_space, self.device = cfg, act_space, device
+        self.weight = nn.Parameter(torch.zeros(()))
+        self.opt = torch.optim.SGD([self.weight], lr=cfg.lr)
+        self.register_buffer("updates", torch.zeros((), dtype=torch.long))
+
+    def init_policy_state(self, n):
+        return torch.zeros(n)
+
+    def act(self, obs, is_first, state, mode):
+        n = obs.shape[0]
+        state = torch.where(is_first, torch.zeros_like(state), state + 1)
+        low = torch.as_tensor(self.act_space.low)
+        high = torch.as_tensor(self.act_space.high)
+        action = (low + (high - low) * torch.rand(n, *self.act_space.shape)).to(torch.float32)
+        if mode:
+            action = torch.zeros_like(action)
+        return action, state
+
+    def update(self, batch):
+        self.updates += 1
+        if int(self.updates) == int(os.environ.get("PROBE_CRASH_AT_UPDATE", "-1")):
+            raise SystemExit("simulated crash")  # like a kill: no checkpoint, no status change
+        loss = (self.weight - batch["reward"].float().mean()) ** 2
+        if int(self.updates) == self.cfg.nan_at_update:
+            loss = loss * float("nan")
+        self.opt.zero_grad()
+        loss.backward()
+        self.opt.step()
+        return {"loss/probe": loss.detach(), "probe/weight": self.weight.detach().clone()}
+
+    def state_dict(self, *args, **kwargs):
+        return {"module": super().state_dict(), "opt": self.opt.state_dict()}
+
+    def load_state_dict(self, sd, strict=True):
+        super().load_state_dict(sd["module"])
+        self.opt.load_state_dict(sd["opt"])
