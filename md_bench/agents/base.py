@@ -24,7 +24,8 @@ class Agent(Protocol):
     def init_policy_state(self, n: int) -> Any:
         """Carry for ``n`` parallel envs."""
 
-    def act(self, obs: torch.Tensor, is_first: torch.Tensor, state: Any, mode: bool) -> tuple[torch.Tensor, Any]:
+    def act(self, obs: torch.Tensor, is_first: torch.Tensor, state: Any,
+            mode: bool) -> tuple[torch.Tensor, Any]:
         """Env-format actions for a batch of observations, and the next carry."""
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:

@@ -4,11 +4,13 @@ rliable's data contract: per method a matrix of final scores, runs x tasks. Scor
 by default by the reference method's maximum return (the same M_task as the threshold tables), or min-max by
 a user table `task,min,max`. rliable needs the same number of runs on every task of a method, so a method
 with uneven seed counts keeps its first n seeds on every task (n = its smallest count), and only tasks every
-method has are used; the notes say what was dropped. Every bootstrap uses `numpy.random.RandomState(seed)`.
+method has are used; the notes say what was dropped. Every bootstrap is seeded (see `_seeded`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -100,6 +102,21 @@ def score_matrices(
     return matrices, tasks, notes
 
 
+@contextmanager
+def _seeded(seed: int) -> Iterator[None]:
+    """Seed NumPy's global generator for one bootstrap, then put the caller's state back.
+
+    rliable 1.2.0 draws its resampling indices with `np.random.choice` (the global generator) and ignores
+    the `random_state` it accepts, so this is what makes the confidence intervals reproducible.
+    """
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        yield
+    finally:
+        np.random.set_state(state)
+
+
 def aggregate_metrics(scores: np.ndarray) -> np.ndarray:
     """Median, IQM, mean and optimality gap (gamma = 1) of a runs x tasks matrix, in METRICS order."""
     from rliable import metrics
@@ -120,31 +137,20 @@ def interval_estimates(
     """Point estimates [4] and stratified-bootstrap CIs [2, 4] of METRICS per method."""
     from rliable import library
 
-    return library.get_interval_estimates(
-        matrices,
-        aggregate_metrics,
-        reps=reps,
-        confidence_interval_size=confidence,
-        random_state=np.random.RandomState(seed),
-    )
+    with _seeded(seed):
+        return library.get_interval_estimates(
+            matrices, aggregate_metrics, reps=reps, confidence_interval_size=confidence
+        )
 
 
 def performance_profiles(
     matrices: dict[str, np.ndarray], taus: np.ndarray, reps: int, seed: int = 0
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """Score distributions (fraction of runs with normalised score > tau) and their CIs.
-
-    rliable's `create_performance_profile` takes no random state, so the same profile function goes through
-    `get_interval_estimates` with one.
-    """
+    """Score distributions (fraction of runs x tasks with normalised score > tau) and their CIs."""
     from rliable import library
 
-    def profile(scores: np.ndarray) -> np.ndarray:
-        return library.score_distributions(scores, taus)
-
-    return library.get_interval_estimates(
-        matrices, profile, reps=reps, random_state=np.random.RandomState(seed)
-    )
+    with _seeded(seed):
+        return library.create_performance_profile(matrices, taus, reps=reps)
 
 
 def improvement_pairs(methods: list[str], md_prefix: str = "md") -> list[tuple[str, str]]:
@@ -160,6 +166,5 @@ def probability_of_improvement(
     from rliable import library, metrics
 
     data = {f"{x},{y}": [matrices[x], matrices[y]] for x, y in pairs}
-    return library.get_interval_estimates(
-        data, metrics.probability_of_improvement, reps=reps, random_state=np.random.RandomState(seed)
-    )
+    with _seeded(seed):
+        return library.get_interval_estimates(data, metrics.probability_of_improvement, reps=reps)

@@ -9,8 +9,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from md_bench.errors import UserError
-
 __all__ = ["parse_steps", "register", "run_plots", "run_tables"]
 
 _CURVES_HELP = (
@@ -21,17 +19,17 @@ _SOURCE_HELP = "'paper' (the paper's reported tables), " + _CURVES_HELP
 
 
 def parse_steps(text: str) -> float:
-    """Env steps from `500000`, `5e5`, `500k` or `0.5M`."""
+    """Env steps from `500000`, `5e5`, `500k` or `0.5M` (an argparse type: argparse reports the error)."""
     t = str(text).strip().lower()
     scale = {"k": 1e3, "m": 1e6}.get(t[-1:], 1.0)
     try:
         value = float(t[:-1] if scale != 1.0 else t) * scale
     except ValueError:
-        raise UserError(
+        raise argparse.ArgumentTypeError(
             f"{text!r} is not a number of env steps (examples: 1000000, 1e6, 1000k, 1M)"
         ) from None
     if not value > 0:
-        raise UserError(f"env steps must be > 0, got {text!r}")
+        raise argparse.ArgumentTypeError(f"env steps must be > 0, got {text!r}")
     return value
 
 
@@ -39,11 +37,11 @@ def _percents(text: str) -> tuple[float, ...]:
     try:
         values = tuple(float(p) for p in text.split(",") if p.strip())
     except ValueError:
-        raise UserError(
-            f"--thresholds must be comma-separated percentages like 90,85,80,75, got {text!r}"
+        raise argparse.ArgumentTypeError(
+            f"comma-separated percentages like 90,85,80,75 expected, got {text!r}"
         ) from None
     if not values or not all(0 < p <= 100 for p in values):
-        raise UserError(f"--thresholds must be percentages in (0, 100], got {text!r}")
+        raise argparse.ArgumentTypeError(f"percentages in (0, 100] expected, got {text!r}")
     return values
 
 

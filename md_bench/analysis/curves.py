@@ -80,12 +80,12 @@ def validate_curves(df: pd.DataFrame, origin: str, line_offset: int = 2) -> pd.D
 def read_tidy_csv(path: Path) -> pd.DataFrame:
     """Read a long CSV with columns `algo,task,seed,step,return` (extra columns are ignored)."""
     try:
-        df = pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True)
+        df = pd.read_csv(path, dtype=str, keep_default_na=False, na_values=[""], skipinitialspace=True)
     except (pd.errors.ParserError, UnicodeDecodeError) as e:
         raise UserError(f"{path}: not a readable CSV file ({str(e).splitlines()[0]})") from None
     except pd.errors.EmptyDataError:
         raise UserError(f"{path}: empty file; need a header algo,task,seed,step,return") from None
-    return validate_curves(df.replace("", np.nan), str(path))
+    return validate_curves(df, str(path))
 
 
 def read_scores_json(path: Path) -> pd.DataFrame:

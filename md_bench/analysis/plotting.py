@@ -117,9 +117,15 @@ def plot_learning_curves(
         ax.set_visible(False)
     for ax in axes[:, 0]:
         ax.set_ylabel("Return", fontsize=9)
-    for ax in axes[-1, :]:
-        ax.set_xlabel("Env steps", fontsize=9)
-    handles, labels = axes.flat[0].get_legend_handles_labels()
+    for i, ax in enumerate(axes.flat[: len(tasks)]):
+        if i + cols >= len(tasks):  # the lowest visible panel of its column
+            ax.set_xlabel("Env steps", fontsize=9)
+    legend: dict[str, object] = {}
+    for ax in axes.flat[: len(tasks)]:
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            legend.setdefault(label, handle)
+    labels = [_label(m) for m in methods if _label(m) in legend]
+    handles = [legend[label] for label in labels]
     what = "95% bootstrap CI of the seed mean" if band == "ci" else "mean +- std over seeds"
     fig.legend(
         handles,
@@ -182,19 +188,20 @@ def plot_improvement(points: dict[str, np.ndarray], intervals: dict[str, np.ndar
     pairs = list(points)
     fig, ax = plt.subplots(figsize=(6.0, 0.45 * len(pairs) + 1.3))
     for i, key in enumerate(pairs):
-        x, y = key.split(",")
+        x = key.split(",")[0]
         colour, _ = _style(x, [x])
         lo, hi = np.ravel(intervals[key])[:2]
-        ax.barh(i, hi - lo, left=lo, height=0.6, color=colour, alpha=0.75)
-        ax.vlines(float(np.ravel(points[key])[0]), i - 0.3, i + 0.3, color="black", linewidth=1.5)
+        # A thick line with round caps stays visible when the interval is a point (P = 1 on every task).
+        ax.hlines(i, lo, hi, color=colour, linewidth=10, alpha=0.75, capstyle="round")
+        ax.plot(float(np.ravel(points[key])[0]), i, "o", color="black", markersize=5, clip_on=False)
     ax.set_yticks(
         range(len(pairs)),
         [f"{_label(k.split(',')[0])} > {_label(k.split(',')[1])}" for k in pairs],
         fontsize=8,
     )
     ax.axvline(0.5, color="grey", linestyle=":", linewidth=1)
-    ax.set_xlim(0, 1)
-    ax.invert_yaxis()
+    ax.set_xlim(-0.02, 1.02)
+    ax.set_ylim(len(pairs) - 0.5, -0.5)
     ax.set_xlabel("P(X > Y): probability of improvement, averaged over tasks")
     ax.grid(axis="x", alpha=0.3)
     fig.tight_layout()

@@ -11,7 +11,6 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from md_bench.analysis.curves import numeric_column, seed_key, validate_curves
@@ -88,7 +87,7 @@ def read_run_curve(run: Run, curve: str = "eval") -> pd.DataFrame:
     if not path.is_file():
         raise UserError(f"{run.path}: no {name} (a run directory holds run.json, eval.csv and scores.csv)")
     try:
-        df = pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True)
+        df = pd.read_csv(path, dtype=str, keep_default_na=False, na_values=[""], skipinitialspace=True)
     except pd.errors.EmptyDataError:
         raise UserError(f"{path}: empty file; expected the header {','.join(header)}") from None
     except (pd.errors.ParserError, UnicodeDecodeError) as e:
@@ -100,8 +99,7 @@ def read_run_curve(run: Run, curve: str = "eval") -> pd.DataFrame:
         )
     if df.empty:
         what = "evaluations" if curve == "eval" else "training episodes"
-        raise UserError(f"{path}: no {what} (only the header); the run has not produced a {curve} curve yet")
-    df = df.replace("", np.nan)
+        raise UserError(f"{path}: no {what} (only the header); the run has not logged any yet")
     df["algo"], df["task"], df["seed"] = run.algo, run.task, run.seed
     if curve == "scores":
         # With parallel envs several episodes can end on the same env step: one point per step, their mean.

@@ -1,7 +1,8 @@
 """Synthetic learning curves with a known shape, to try the commands and to draw the figures in the docs.
 
-Return of method m on task k at env step t: A_mk * (1 - exp(-t / tau_m)) plus Gaussian noise per point;
-every seed logs on its own slightly shifted steps, so the curves exercise the alignment onto a common grid.
+Return of method m on task k at env step t: A_mk * (1 - exp(-t / tau_m)), with A_mk jittered per seed
+(relative std `spread`) and Gaussian noise per point (relative std `noise`). Every seed logs on its own
+slightly shifted steps, so the curves exercise the alignment onto a common grid.
 `python -m md_bench.analysis.synthetic OUT.csv` writes them as a tidy CSV.
 """
 
@@ -32,7 +33,12 @@ _TASKS: dict[str, float] = {
 
 
 def synthetic_curves(
-    seeds: int = 5, budget: float = 1e6, every: float = 2e4, noise: float = 0.03, seed: int = 0
+    seeds: int = 5,
+    budget: float = 1e6,
+    every: float = 2e4,
+    noise: float = 0.04,
+    spread: float = 0.04,
+    seed: int = 0,
 ) -> pd.DataFrame:
     """Tidy `algo, task, seed, step, return`; md_h15 has two seeds fewer on hopper_hop (uneven counts)."""
     rng = np.random.default_rng(seed)
@@ -43,7 +49,8 @@ def synthetic_curves(
             for s in range(n):
                 shift = rng.uniform(0.0, every)
                 steps = np.arange(shift, budget + 1e-9, every)
-                clean = scale * asymptote * (1.0 - np.exp(-steps / tau))
+                top = scale * asymptote * (1.0 + rng.normal(0.0, spread))
+                clean = top * (1.0 - np.exp(-steps / tau))
                 ys = clean + rng.normal(0.0, noise * scale, size=steps.shape)
                 rows.append(
                     pd.DataFrame(

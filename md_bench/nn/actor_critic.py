@@ -25,7 +25,9 @@ from md_bench.nn.precision import autocast
 from md_bench.nn.returns import lambda_return
 from md_bench.nn.rssm import LatentState, Policy
 
-__all__ = ["Actor", "ActorConfig", "ActorCritic", "ActorCriticConfig", "ImagineModel", "RewardFn", "Trajectory"]
+__all__ = [
+    "Actor", "ActorConfig", "ActorCritic", "ActorCriticConfig", "ImagineModel", "RewardFn", "Trajectory",
+]
 
 
 class Trajectory(NamedTuple):
@@ -38,7 +40,8 @@ class Trajectory(NamedTuple):
     weight: torch.Tensor  # [H + 1, N] loss weights cumprod(discount * cont) / discount
 
 
-RewardFn = Callable[[Trajectory], torch.Tensor]  # -> [H, N]: reward of transition t -> t + 1, predicted at s_{t+1}
+# A reward stream: [H, N], the reward of transition t -> t + 1 (predicted at s_{t+1}).
+RewardFn = Callable[[Trajectory], torch.Tensor]
 
 
 class ImagineModel(Protocol):
@@ -64,8 +67,12 @@ class ActorConfig:
     max_std: float = 1.0  # upper end of sigma
     unimix: float = 0.01  # uniform mixture of the discrete actor (V3: 1%)
     entropy: float = 3e-4  # entropy bonus eta (V3 Eq. 11)
-    grad_cont: str = "backprop"  # continuous actions: "backprop" through the dynamics (V3-23) or "reinforce" (V3-24)
+    grad_cont: str = "backprop"  # Box actions: "backprop" through the dynamics (V3-23) or "reinforce" (V3-24)
     grad_disc: str = "reinforce"  # discrete actions: "reinforce" (straight-through "backprop" also works)
+
+
+def _ac_optim() -> OptimConfig:
+    return OptimConfig(lr=3e-5, eps=1e-5, clip=100.0)
 
 
 @dataclass
@@ -87,8 +94,8 @@ class ActorCriticConfig:
     retnorm_low: float = 5.0  # lower percentile
     retnorm_high: float = 95.0  # upper percentile
     retnorm_limit: float = 1.0  # the scale is max(limit, high - low)
-    actor_optim: OptimConfig = field(default_factory=lambda: OptimConfig(lr=3e-5, eps=1e-5, clip=100.0))  # actor
-    critic_optim: OptimConfig = field(default_factory=lambda: OptimConfig(lr=3e-5, eps=1e-5, clip=100.0))  # critic
+    actor_optim: OptimConfig = field(default_factory=lambda: _ac_optim())  # actor optimiser
+    critic_optim: OptimConfig = field(default_factory=lambda: _ac_optim())  # critic optimiser
 
 
 class Actor(nn.Module):
@@ -105,6 +112,7 @@ class Actor(nn.Module):
         return self.out(self.net(feat))
 
     def dist(self, raw: torch.Tensor) -> Distribution:
+        """pi(a | s) from :meth:`raw` outputs."""
         if self.discrete:
             return OneHotCategorical(raw, unimix=self.cfg.unimix)
         mean, std = raw.float().chunk(2, -1)
@@ -112,6 +120,7 @@ class Actor(nn.Module):
         return Gaussian(torch.tanh(mean), std, event_ndims=1)
 
     def forward(self, feat: torch.Tensor) -> Distribution:
+        """pi(a | s) for features [..., F]."""
         return self.dist(self.raw(feat))
 
     def env_action(self, action: torch.Tensor) -> torch.Tensor:
@@ -122,7 +131,7 @@ class Actor(nn.Module):
 
 
 class ActorCritic(nn.Module):
-    """Actor, critics (one per reward stream, weighted by ``rewards``), slow critics, normalisers, optimisers."""
+    """Actor, a critic per reward stream (weighted by ``rewards``), slow critics, normalisers, optimisers."""
 
     def __init__(self, cfg: ActorCriticConfig, feat_dim: int, action_dim: int, discrete: bool,
                  rewards: Mapping[str, float] | None = None, precision: str = "fp32"):
@@ -131,7 +140,8 @@ class ActorCritic(nn.Module):
         self.scales = dict(rewards or {"extr": 1.0})
         self.actor = Actor(feat_dim, action_dim, discrete, cfg.actor)
         self.critics = nn.ModuleDict({k: Head(feat_dim, cfg.critic) for k in self.scales})
-        self.slow_critics = nn.ModuleDict({k: copy.deepcopy(c).requires_grad_(False) for k, c in self.critics.items()})
+        self.slow_critics = nn.ModuleDict({k: copy.deepcopy(c).requires_grad_(False)
+                                           for k, c in self.critics.items()})
         self.normalizers = nn.ModuleDict({k: PercentileNormalizer(cfg.retnorm_decay, cfg.retnorm_low,
                                                                   cfg.retnorm_high, cfg.retnorm_limit)
                                           for k in self.scales})
@@ -148,7 +158,7 @@ class ActorCritic(nn.Module):
         of the constructor to its reward function. Returns the trajectory (detached) and 0-dim metrics.
         """
         cfg = self.cfg
-        assert set(reward_fns) == set(self.scales), f"rewards {sorted(reward_fns)} vs critics {sorted(self.scales)}"
+        assert set(reward_fns) == set(self.scales), f"rewards {sorted(reward_fns)} != {sorted(self.scales)}"
         backprop = self.grad == "backprop"
         device = start.deter.device
         with autocast(device, self.precision):
@@ -179,12 +189,12 @@ class ActorCritic(nn.Module):
                         "actor/entropy": entropy.detach().mean()})
         if not self.actor.discrete:
             metrics["actor/std"] = policy.std.detach().mean()
-        detached = Trajectory(traj.state.detach(), traj.feat.detach(), traj.action.detach(), traj.cont, traj.weight)
-        return detached, metrics
+        traj = traj._replace(state=traj.state.detach(), feat=traj.feat.detach(), action=traj.action.detach())
+        return traj, metrics
 
     def _imagine(self, model: ImagineModel, start: LatentState, start_cont: torch.Tensor,
                  backprop: bool) -> tuple[Trajectory, Distribution]:
-        """Roll out the actor (on stop-gradient features) and build the trajectory and its policy distribution.
+        """Roll out the actor (on stop-gradient features); the trajectory and its policy distribution.
 
         In backprop mode the rollout keeps the graph and the per-step actor outputs are reused for the
         entropy; in REINFORCE mode the rollout runs without a graph and the actor is applied once to all
@@ -213,7 +223,7 @@ class ActorCritic(nn.Module):
         cfg = self.cfg
         critic, slow = self.critics[key], self.slow_critics[key]
         horizon = cfg.horizon
-        assert reward.shape == traj.cont[1:].shape, f"reward {tuple(reward.shape)} vs [H, N] {tuple(traj.cont[1:].shape)}"
+        assert reward.shape == traj.cont[1:].shape, f"reward {reward.shape} != [H, N] {traj.cont[1:].shape}"
         logits = critic.raw(traj.feat)  # one pass serves the bootstrap and the critic loss
         value = critic.dist(logits).pred()
         boot = slow(traj.feat).pred() if cfg.slow_target else value
@@ -244,6 +254,7 @@ class ActorCritic(nn.Module):
                 "critic_opt": self.critic_opt.state_dict()}
 
     def set_extra_state(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`get_extra_state` saved."""
         self.updates = state["updates"]
         self.actor_opt.load_state_dict(state["actor_opt"])
         self.critic_opt.load_state_dict(state["critic_opt"])

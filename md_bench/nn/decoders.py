@@ -34,7 +34,7 @@ class DecoderConfig:
 
 
 class CNNDecoder(nn.Module):
-    """Linear to a (minres x minres x 2^(n-1) depth) grid, then n stride-2 transposed convs up to the image."""
+    """Linear to a minres x minres x (2^(n-1) depth) grid, then n stride-2 transposed convs to the image."""
 
     def __init__(self, feat_dim: int, shape: tuple[int, int, int], cfg: DecoderConfig):
         super().__init__()
@@ -48,8 +48,9 @@ class CNNDecoder(nn.Module):
         for i, kernel in enumerate(cfg.cnn_kernels):
             last = i == stages - 1
             out_ch = channels if last else cfg.cnn_depth * 2 ** (stages - 2 - i)
-            conv = nn.ConvTranspose2d(in_ch, out_ch, kernel, stride=2,
-                                      padding=conv_padding(kernel, cfg.cnn_padding), bias=last or cfg.norm == "none")
+            pad = conv_padding(kernel, cfg.cnn_padding)
+            conv = nn.ConvTranspose2d(in_ch, out_ch, kernel, stride=2, padding=pad,
+                                      bias=last or cfg.norm == "none")
             if last:
                 layers.append(init_(conv, dist="uniform", scale=cfg.outscale))
             else:

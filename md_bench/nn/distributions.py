@@ -81,15 +81,19 @@ class MSE(Distribution):
         self._squash, self._unsquash = squash, unsquash
 
     def pred(self) -> torch.Tensor:
+        """The mean, mapped back to target space."""
         return self._unsquash(self.mean)
 
     def loss(self, target: torch.Tensor) -> torch.Tensor:
+        """Squared error to the (squashed) target, summed over event dims."""
         return _sum_last((self.mean - self._squash(target.float())) ** 2, self.event_ndims)
 
     def log_prob(self, x: torch.Tensor) -> torch.Tensor:
+        """Minus :meth:`loss`."""
         return -self.loss(x)
 
     def sample(self) -> torch.Tensor:
+        """The prediction (MSE has no noise model)."""
         return self.pred()
 
 
@@ -101,7 +105,7 @@ class SymlogMSE(MSE):
 
 
 class Gaussian(Distribution):
-    """Diagonal Normal; reparameterised samples (V2 heads, and the V3 continuous actor Normal(tanh mu, sigma))."""
+    """Diagonal Normal with reparameterised samples (V2 heads; the V3 actor's Normal(tanh mu, sigma))."""
 
     def __init__(self, mean: torch.Tensor, std: torch.Tensor | float = 1.0, event_ndims: int = 0):
         self.mean = mean.float()
@@ -109,32 +113,44 @@ class Gaussian(Distribution):
         self.event_ndims = event_ndims
 
     def pred(self) -> torch.Tensor:
+        """The mean."""
         return self.mean
 
     def sample(self) -> torch.Tensor:
+        """A reparameterised draw, mean + std * eps."""
         return self.mean + self.std * torch.randn_like(self.mean)
 
     def log_prob(self, x: torch.Tensor) -> torch.Tensor:
+        """Normal log-density summed over event dims."""
         z = (x.float() - self.mean) / self.std
         return _sum_last(-0.5 * z**2 - torch.log(self.std) - 0.5 * math.log(2 * math.pi), self.event_ndims)
 
     def entropy(self) -> torch.Tensor:
+        """Normal entropy summed over event dims."""
         return _sum_last(0.5 + 0.5 * math.log(2 * math.pi) + torch.log(self.std), self.event_ndims)
 
 
 # --- two-hot over bins (DreamerV3 Sec. 2, "critic learning" / reward head) ----------------------------------
 
 
+def _grid(num: int, low: float, high: float, device: torch.device | str | None) -> torch.Tensor:
+    """Evenly spaced points; mirrored exactly around 0 when the range is symmetric and ``num`` odd."""
+    if low == -high and num % 2:
+        half = torch.linspace(0.0, high, num // 2 + 1, device=device)
+        return torch.cat([-half[1:].flip(0), half])
+    return torch.linspace(low, high, num, device=device)
+
+
 def symlog_bins(num: int = 255, low: float = -20.0, high: float = 20.0,
                 device: torch.device | str | None = None) -> torch.Tensor:
     """V3-23 bins: evenly spaced in symlog space; targets are symlog-ed before the two-hot encoding."""
-    return torch.linspace(low, high, num, device=device)
+    return _grid(num, low, high, device)
 
 
 def symexp_bins(num: int = 255, low: float = -20.0, high: float = 20.0,
                 device: torch.device | str | None = None) -> torch.Tensor:
     """V3-24 bins: symexp of a symmetric grid; targets are encoded in raw space."""
-    return symexp(torch.linspace(low, high, num, device=device))
+    return symexp(_grid(num, low, high, device))
 
 
 def twohot_encode(x: torch.Tensor, bins: torch.Tensor) -> torch.Tensor:
@@ -156,7 +172,7 @@ def _bin_average(probs: torch.Tensor, bins: torch.Tensor) -> torch.Tensor:
     """Sum of probs * bins, added pairwise from the outside in when the grid is symmetric (odd K).
 
     Pairing bin i with bin K-1-i makes the prediction exactly 0 for symmetric (e.g. uniform) probabilities,
-    so zero-initialised reward and critic heads start at exactly 0 (the reason danijar's TwoHot sums this way).
+    so zero-initialised reward and critic heads start at exactly 0 (why danijar's TwoHot sums this way).
     """
     k = bins.shape[0]
     if k % 2 == 0:
@@ -183,23 +199,29 @@ class TwoHot(Distribution):
 
     @property
     def probs(self) -> torch.Tensor:
+        """Softmax over the bins."""
         return torch.softmax(self.logits, -1)
 
     def pred(self) -> torch.Tensor:
+        """The expected bin, mapped back by ``unsquash``."""
         return self._unsquash(_bin_average(self.probs, self.bins))
 
     def loss(self, target: torch.Tensor) -> torch.Tensor:
+        """Cross-entropy to the two-hot encoding of the squashed target (V3 Eq. 10)."""
         weights = twohot_encode(self._squash(target.float()), self.bins)
         return -(weights * torch.log_softmax(self.logits, -1)).sum(-1)
 
     def log_prob(self, x: torch.Tensor) -> torch.Tensor:
+        """Minus :meth:`loss`."""
         return -self.loss(x)
 
     def sample(self) -> torch.Tensor:
+        """A bin drawn from the categorical, mapped back by ``unsquash``."""
         idx = torch.multinomial(self.probs.reshape(-1, self.bins.shape[0]), 1).reshape(self.logits.shape[:-1])
         return self._unsquash(self.bins[idx])
 
     def entropy(self) -> torch.Tensor:
+        """Entropy of the bin categorical."""
         logp = torch.log_softmax(self.logits, -1)
         return -(logp.exp() * logp).sum(-1)
 
@@ -215,21 +237,27 @@ class Bernoulli(Distribution):
 
     @property
     def mean(self) -> torch.Tensor:
+        """P(x = 1)."""
         return torch.sigmoid(self.logits)
 
     def pred(self) -> torch.Tensor:
+        """1 where the logit is positive, else 0."""
         return (self.logits > 0).float()
 
     def loss(self, target: torch.Tensor) -> torch.Tensor:
+        """Binary cross-entropy."""
         return F.binary_cross_entropy_with_logits(self.logits, target.float(), reduction="none")
 
     def log_prob(self, x: torch.Tensor) -> torch.Tensor:
+        """Minus :meth:`loss`."""
         return -self.loss(x)
 
     def sample(self) -> torch.Tensor:
+        """A 0/1 draw."""
         return torch.bernoulli(self.mean)
 
     def entropy(self) -> torch.Tensor:
+        """Binary entropy."""
         p = self.mean
         return F.binary_cross_entropy_with_logits(self.logits, p, reduction="none")
 
@@ -263,16 +291,20 @@ class OneHotCategorical(Distribution):
         return one_hot + (self.probs - self.probs.detach())  # value: exactly one-hot; gradient: d probs
 
     def pred(self) -> torch.Tensor:
+        """Straight-through one-hot of the most likely class."""
         return self._straight_through(self.probs.argmax(-1))
 
     def sample(self) -> torch.Tensor:
+        """Straight-through one-hot sample (Gumbel-max draw)."""
         gumbel = -torch.empty_like(self.log_probs).exponential_().log()
         return self._straight_through((self.log_probs + gumbel).argmax(-1))
 
     def log_prob(self, x: torch.Tensor) -> torch.Tensor:
+        """Log-probability of one-hot ``x``."""
         return _sum_last((x.float() * self.log_probs).sum(-1), self.event_ndims)
 
     def entropy(self) -> torch.Tensor:
+        """Entropy summed over event dims."""
         return _sum_last(-(self.probs * self.log_probs).sum(-1), self.event_ndims)
 
     def kl(self, other: OneHotCategorical) -> torch.Tensor:

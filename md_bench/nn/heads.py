@@ -1,4 +1,4 @@
-"""MLP heads that return a :class:`~md_bench.nn.distributions.Distribution` (reward, continue, critic, ...)."""
+"""MLP heads that return a :class:`~md_bench.nn.distributions.Distribution` (reward, continue, critic)."""
 
 from __future__ import annotations
 
@@ -77,6 +77,7 @@ class Head(nn.Module):
         return Gaussian(raw, 1.0, ndims)
 
     def forward(self, feat: torch.Tensor) -> Distribution:
+        """The head's distribution for features [..., F]."""
         return self.dist(self.raw(feat))
 
 

@@ -77,6 +77,7 @@ class LayerNorm(nn.LayerNorm):
         super().__init__(dim, eps=eps)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Normalise the last axis in fp32."""
         return F.layer_norm(x.float(), self.normalized_shape, self.weight, self.bias, self.eps)
 
 
@@ -87,6 +88,7 @@ class ChannelLayerNorm(LayerNorm):
     """
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Normalise the channels of [N, C, H, W] in fp32."""
         return super().forward(x.permute(0, 2, 3, 1)).permute(0, 3, 1, 2)
 
 

@@ -30,7 +30,7 @@ class PercentileNormalizer(nn.Module):
         self.high.lerp_(q[1], 1.0 - self.decay)
 
     def stats(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """(offset, scale) = (EMA low, max(limit, EMA high - EMA low)); normalised x = (x - offset) / scale."""
+        """(offset, scale) = (EMA low, max(limit, EMA high - EMA low)); normalised: (x - offset) / scale."""
         return self.low.clone(), torch.clamp(self.high - self.low, min=self.limit)
 
     def forward(self, x: torch.Tensor, update: bool = True) -> tuple[torch.Tensor, torch.Tensor]:

@@ -14,7 +14,7 @@ from typing import Any
 import torch
 from torch import nn
 
-__all__ = ["LaProp", "OptimConfig", "Optimizer"]
+__all__ = ["LaProp", "OptimConfig", "Optimizer", "adaptive_clip"]
 
 
 @dataclass
@@ -31,6 +31,13 @@ class OptimConfig:
     beta2: float = 0.999  # second-moment decay
 
 
+def adaptive_clip(grad: torch.Tensor, param: torch.Tensor, ratio: float, pmin: float = 1e-3) -> torch.Tensor:
+    """Scale ``grad`` so that |grad| <= ratio * max(|param|, pmin) (norms over the whole tensor)."""
+    limit = ratio * torch.clamp(torch.linalg.vector_norm(param), min=pmin)
+    norm = torch.clamp(torch.linalg.vector_norm(grad), min=1e-12)
+    return grad * torch.clamp(limit / norm, max=1.0)
+
+
 class LaProp(torch.optim.Optimizer):
     """LaProp (Ziyin et al. 2020): normalise the gradient by its RMS first, then apply momentum.
 
@@ -38,8 +45,9 @@ class LaProp(torch.optim.Optimizer):
     2021), as in the V3-24 optimiser chain (agc -> rms scaling -> momentum).
     """
 
-    def __init__(self, params: Iterable[nn.Parameter], lr: float = 4e-5, betas: tuple[float, float] = (0.9, 0.999),
-                 eps: float = 1e-20, agc: float = 0.3, weight_decay: float = 0.0):
+    def __init__(self, params: Iterable[nn.Parameter], lr: float = 4e-5,
+                 betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-20, agc: float = 0.3,
+                 weight_decay: float = 0.0):
         super().__init__(params, dict(lr=lr, betas=betas, eps=eps, agc=agc, weight_decay=weight_decay))
 
     @torch.no_grad()
@@ -51,8 +59,7 @@ class LaProp(torch.optim.Optimizer):
                     continue
                 grad = p.grad
                 if group["agc"] > 0:
-                    limit = group["agc"] * torch.clamp(torch.linalg.vector_norm(p), min=1e-3)
-                    grad = grad * torch.clamp(limit / torch.clamp(torch.linalg.vector_norm(grad), min=1e-12), max=1.0)
+                    grad = adaptive_clip(grad, p, group["agc"])
                 state = self.state[p]
                 if not state:
                     state["step"] = torch.zeros((), device=p.device)
@@ -75,8 +82,9 @@ class Optimizer:
         self.params = [p for p in params if p.requires_grad]
         self.cfg = cfg
         if cfg.kind == "adam":
-            self.opt: torch.optim.Optimizer = torch.optim.AdamW(
-                self.params, lr=cfg.lr, eps=cfg.eps, betas=(cfg.beta1, cfg.beta2), weight_decay=cfg.weight_decay)
+            self.opt: torch.optim.Optimizer = torch.optim.AdamW(self.params, lr=cfg.lr, eps=cfg.eps,
+                                                                betas=(cfg.beta1, cfg.beta2),
+                                                                weight_decay=cfg.weight_decay)
         elif cfg.kind == "laprop":
             self.opt = LaProp(self.params, lr=cfg.lr, betas=(cfg.beta1, cfg.beta2), eps=cfg.eps, agc=cfg.agc,
                               weight_decay=cfg.weight_decay)
@@ -84,7 +92,7 @@ class Optimizer:
             raise ValueError(f"unknown optimiser {cfg.kind!r}; allowed: adam, laprop")
 
     def step(self, loss: torch.Tensor, retain_graph: bool = False) -> torch.Tensor:
-        """Minimise ``loss`` w.r.t. this optimiser's parameters; returns the global grad norm before clipping."""
+        """Minimise ``loss`` w.r.t. these parameters only; returns the global grad norm before clipping."""
         self.opt.zero_grad(set_to_none=True)
         loss.backward(inputs=self.params, retain_graph=retain_graph)
         clip = self.cfg.clip if self.cfg.kind == "adam" and self.cfg.clip > 0 else float("inf")
@@ -93,7 +101,9 @@ class Optimizer:
         return norm.detach()
 
     def state_dict(self) -> dict[str, Any]:
+        """The wrapped torch optimiser's state."""
         return self.opt.state_dict()
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict`."""
         self.opt.load_state_dict(state)

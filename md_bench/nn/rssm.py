@@ -36,10 +36,12 @@ class LatentState(NamedTuple):
         return LatentState(*(fn(x) for x in self))
 
     def detach(self) -> LatentState:
+        """Stop-gradient copy."""
         return self.map(torch.Tensor.detach)
 
     @staticmethod
     def stack(states: Sequence[LatentState], dim: int = 0) -> LatentState:
+        """Stack states along a new axis ``dim``."""
         return LatentState(*(torch.stack(xs, dim) for xs in zip(*states, strict=True)))
 
     def dist(self) -> OneHotCategorical:
@@ -59,22 +61,23 @@ class RSSMConfig:
     initial: str = "learned"  # "learned": h0 = tanh(parameter), z0 = prior mode (V3); "zeros" (V2)
     action_clip: float = 1.0  # actions scaled by clip / max(clip, |a|) before the RSSM; 0 disables
     gru_update_bias: float = -1.0  # added to the GRU update gate's pre-activation
-    norm: str = "layer"  # norm of the input/prior/posterior layers ("layer" V3, "none" V2); the GRU keeps its LN
+    norm: str = "layer"  # input/prior/posterior layers: "layer" (V3) or "none" (V2); the GRU keeps its LN
     act: str = "silu"  # activation of those layers ("silu" V3, "elu" V2)
 
 
 @dataclass
 class KLConfig:
-    """KL terms of the world-model loss (V3 Eq. 5: dyn 0.5 / rep 0.1 / free bits 1; V2: 0.8 / 0.2 on the mean)."""
+    """KL terms of the world-model loss (V3 Eq. 5: dyn 0.5, rep 0.1, free bits 1; V2: 0.8/0.2 on the mean)."""
 
     dyn_scale: float = 0.5  # weight of KL(sg(post) || prior), trains the prior
     rep_scale: float = 0.1  # weight of KL(post || sg(prior)), trains the posterior
     free: float = 1.0  # free nats: each KL is clipped below at this value
-    free_mode: str = "element"  # "element": clip each (b, t) before averaging (V3); "mean": clip the mean (V2)
+    free_mode: str = "element"  # "element": clip each (b, t), then average (V3); "mean": clip the mean (V2)
 
 
-def kl_loss(dyn: torch.Tensor, rep: torch.Tensor, cfg: KLConfig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(scaled total, clipped dyn, clipped rep), each a scalar, from per-element KLs ``dyn``/``rep`` [B, T]."""
+def kl_loss(dyn: torch.Tensor, rep: torch.Tensor,
+            cfg: KLConfig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(scaled total, clipped dyn, clipped rep), scalars, from the per-element KLs ``dyn``, ``rep`` [B, T]."""
     if cfg.free_mode == "element":
         dyn_loss = torch.clamp(dyn, min=cfg.free).mean()
         rep_loss = torch.clamp(rep, min=cfg.free).mean()

@@ -38,7 +38,7 @@ class WorldModelConfig:
     rec_scale: float = 1.0  # weight of the observation reconstruction loss
     reward_scale: float = 1.0  # weight of the reward loss
     cont_scale: float = 1.0  # weight of the continue loss
-    optim: OptimConfig = field(default_factory=lambda: OptimConfig(lr=1e-4, eps=1e-8, clip=1000.0))  # optimiser
+    optim: OptimConfig = field(default_factory=lambda: OptimConfig(lr=1e-4, eps=1e-8, clip=1000.0))  # optim
 
 
 class WorldModelOutput(NamedTuple):
@@ -60,7 +60,7 @@ class WorldModel(nn.Module):
         self.obs_shape = tuple(obs_shape)
         self.is_image = len(self.obs_shape) == 3
         if not self.is_image and len(self.obs_shape) != 1:
-            raise ValueError(f"observations must be images [H, W, C] or vectors [D], got shape {self.obs_shape}")
+            raise ValueError(f"observations must be images [H, W, C] or vectors [D], not {self.obs_shape}")
         self.action_dim, self.discrete = action_dim, discrete
         if self.is_image:
             self.encoder: nn.Module = CNNEncoder(self.obs_shape, cfg.encoder)
@@ -124,13 +124,13 @@ class WorldModel(nn.Module):
         return dist.mode if mode else dist.mean
 
     def imagine(self, start: LatentState, policy: Policy, horizon: int) -> tuple[LatentState, torch.Tensor]:
-        """States [H + 1, N] and actions [H + 1, N, A] imagined from ``start`` [N]; see :meth:`RSSM.imagine`."""
+        """States [H + 1, N] and actions [H + 1, N, A] from ``start`` [N]; see :meth:`RSSM.imagine`."""
         return self.rssm.imagine(start, policy, horizon)
 
     # --- learning ---------------------------------------------------------------------------------------
 
     def loss(self, batch: dict[str, torch.Tensor]) -> WorldModelOutput:
-        """V3 Eq. 5 on a replay batch: reconstruction + reward + continue + 0.5 dyn + 0.1 rep (free bits 1)."""
+        """V3 Eq. 5 on a replay batch: reconstruction + reward + continue + 0.5 dyn + 0.1 rep, free bits 1."""
         obs = batch["obs"]
         assert obs.shape[2:] == self.obs_shape, f"obs {tuple(obs.shape)} vs space {self.obs_shape}"
         post, prior, _ = self.observe(batch)

@@ -1,0 +1,244 @@
+"""The sweep side of ``md-bench run`` and the ``md-bench status`` command (the CLI only calls these).
+
+``md-bench run --suite dmc20 --algo md,dreamerv3 --seeds 5`` expands into one run per (algo, task, seed),
+skips finished runs, resumes partial ones, reports failed ones (``--retry-failed`` reruns them) and hands
+the rest to a launcher: local processes (default), a Slurm job array (submitit) or Ray tasks.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+from md_bench.errors import UserError
+from md_bench.launch.plan import PlannedRun, RunSpec, classify, expand, parse_list, parse_seeds, resolve_tasks
+from md_bench.launch.plan import write_manifest
+from md_bench.launch.plugins import load_plugins
+
+__all__ = ["add_sweep_arguments", "is_sweep", "plan_sweep", "register", "run_sweep"]
+
+DEFAULT_RESULTS = "results/runs"
+EXIT_INTERRUPTED = 130
+
+
+def add_sweep_arguments(run_parser: argparse.ArgumentParser) -> None:
+    """Add the sweep options to ``md-bench run`` (``--algo`` and ``--env`` may then be comma lists)."""
+    run_parser.set_defaults(sweep_env_default=run_parser.get_default("env"))
+    sweep = run_parser.add_argument_group("sweeps", "many runs at once: --suite, --tasks, --seeds, or comma lists "
+                                          "in --algo/--env; each run in <results>/<suite>/<algo>/<task>/seed_<k>")
+    sweep.add_argument("--suite", help="every task of a suite (dmc20, three-ring); --tasks picks some of them")
+    sweep.add_argument("--tasks", help="comma list of tasks, e.g. walker_walk,cheetah_run")
+    sweep.add_argument("--seeds", help="a count (5 = seeds 0..4) or a comma list (0,3,4)")
+    sweep.add_argument("--results", default=DEFAULT_RESULTS, help=f"root of the run directories (default {DEFAULT_RESULTS})")
+    sweep.add_argument("--launcher", choices=("local", "slurm", "ray"), default="local",
+                       help="local processes (default), a Slurm job array via submitit, or Ray tasks")
+    sweep.add_argument("--retry-failed", action="store_true", help="rerun runs whose run.json says failed")
+    sweep.add_argument("--jobs", type=int, help="local: runs at a time (default: every GPU slot, or every core)")
+    sweep.add_argument("--gpus-per-run", type=float,
+                       help="GPUs per run: 1 (default when GPUs are visible), 0.5 packs two per GPU, 0 = CPU")
+    sweep.add_argument("--cpus-per-run", type=int,
+                       help="CPU cores per run (default: local an equal share, Slurm 4, Ray 1)")
+    slurm = run_parser.add_argument_group("Slurm (--launcher slurm; needs pip install 'md-bench[slurm]')")
+    slurm.add_argument("--partition", help="Slurm partition")
+    slurm.add_argument("--time", type=float, default=24 * 60,
+                       help="time limit per array task in minutes (default 1440); longer runs are requeued and resume")
+    slurm.add_argument("--slurm-array-parallelism", type=int, default=64, help="array tasks running at once (default 64)")
+    slurm.add_argument("--mem-gb", type=float, help="memory per array task in GB")
+    slurm.add_argument("--slurm-signal-delay", type=int, default=120,
+                       help="seconds between Slurm's warning signal and the time limit (default 120)")
+    slurm.add_argument("--slurm-max-requeues", type=int, default=30, help="timeouts a run may be requeued after (default 30)")
+    slurm.add_argument("--slurm-extra", nargs="+", action="extend", metavar="KEY=VALUE",
+                       help="more sbatch options, e.g. account=abc qos=high constraint=a100")
+    slurm.add_argument("--slurm-setup", nargs="+", action="extend", metavar="LINE",
+                       help="shell lines run before each task, e.g. 'module load cuda'")
+    slurm.add_argument("--submitit-cluster", choices=("slurm", "local"), default="slurm",
+                       help="local: run the job array with submitit's local executor on this machine (a dry run "
+                            "of the Slurm path; implies --wait)")
+    slurm.add_argument("--wait", action="store_true", help="block until the job array ends and report each run")
+    ray = run_parser.add_argument_group("Ray (--launcher ray; needs pip install 'md-bench[ray]')")
+    ray.add_argument("--address", help="an existing Ray cluster (auto, ray://host:10001); default: a local instance")
+    ray.add_argument("--max-retries", type=int, default=3, help="retries of a task whose worker died (default 3)")
+
+
+def is_sweep(args: argparse.Namespace) -> bool:
+    """Whether ``md-bench run`` was asked for more than one run (or for sweep bookkeeping via --seeds)."""
+    return bool(getattr(args, "suite", None) or getattr(args, "tasks", None)
+                or getattr(args, "seeds", None) is not None
+                or "," in (getattr(args, "algo", None) or "") or "," in (getattr(args, "env", None) or ""))
+
+
+def _tasks(args: argparse.Namespace) -> list[str]:
+    tasks = parse_list(args.tasks)
+    env_given = args.env is not None and args.env != getattr(args, "sweep_env_default", None)
+    if args.suite and env_given:
+        raise UserError("--env names a single run's task; with --suite pick tasks with --tasks a,b")
+    if not args.suite and not tasks:
+        tasks = parse_list(args.env)
+    return resolve_tasks(args.suite, tasks)
+
+
+def _seeds(args: argparse.Namespace) -> list[int]:
+    if args.seeds is not None and args.seed is not None:
+        raise UserError("give --seed for one run or --seeds for a sweep, not both")
+    return parse_seeds(args.seeds) if args.seeds is not None else [args.seed or 0]
+
+
+def plan_sweep(args: argparse.Namespace, overrides: list[str]) -> tuple[Path, list[PlannedRun]]:
+    """Expand the sweep and classify each run by its directory (nothing is written)."""
+    if getattr(args, "out", None):
+        raise UserError("--out names one run's directory; a sweep puts its runs under --results DIR")
+    load_plugins()
+    root = Path(args.results).absolute()
+    specs = expand(parse_list(args.algo), _tasks(args), _seeds(args), args.preset, list(overrides), root)
+    return root, [classify(spec, args.retry_failed) for spec in specs]
+
+
+def _summary(planned: list[PlannedRun]) -> str:
+    counts = Counter(run.state for run in planned)
+    words = {"new": "to start", "resume": "to resume", "retry": "to retry", "done": "done (skipped)",
+             "failed": "failed (skipped; --retry-failed reruns them)", "running": "held by another process"}
+    parts = [f"{counts[state]} {words[state]}" for state in words if counts[state]]
+    return f"{len(planned)} runs: " + ", ".join(parts)
+
+
+def _print_plan(root: Path, planned: list[PlannedRun]) -> None:
+    print(f"sweep in {root}: {_summary(planned)}")
+    width = max(len(run.spec.key) for run in planned)
+    for run in planned:
+        extra = ""
+        if run.state in ("resume", "retry", "running", "failed") and run.env_steps:
+            extra = f" at {run.env_steps}/{run.spec.budget} env steps"
+        if run.holder is not None:
+            extra += f" by {run.holder.describe()}"
+        if run.error:
+            extra += f": {run.error}"
+        print(f"  {run.state:<8} {run.spec.key:<{width}}{extra}")
+    print(f"each run is: {planned[0].spec.command()}")
+
+
+def _report_failed(planned: list[PlannedRun]) -> None:
+    for run in planned:
+        if run.state == "failed":
+            print(f"failed earlier (not rerun; --retry-failed reruns it): {run.spec.key}: {run.error}")
+
+
+def _finish(specs: list[RunSpec], retry_failed: bool, interrupted: bool) -> int:
+    """Re-read every run's directory and say where the sweep stands; the exit code."""
+    final = [classify(spec, retry_failed) for spec in specs]
+    counts = Counter("done" if r.state == "done" else "failed" if r.state in ("failed", "retry") else "unfinished"
+                     for r in final)
+    line = f"sweep: {counts['done']}/{len(final)} done"
+    if counts["failed"]:
+        line += f", {counts['failed']} failed (md-bench status shows why; --retry-failed reruns them)"
+    if counts["unfinished"]:
+        line += f", {counts['unfinished']} not finished (rerun the same command to resume them)"
+    print(line)
+    if interrupted:
+        return EXIT_INTERRUPTED
+    return 0 if counts["done"] == len(final) else 1
+
+
+def _run_local(args: argparse.Namespace, planned: list[PlannedRun], overrides: list[str]) -> bool:
+    from md_bench.launch.local import make_slots, run_local, usable_cores, visible_gpus
+
+    gpus_per_run = args.gpus_per_run
+    cpu_asked = any(o.replace(" ", "") == "run.device=cpu" for o in overrides)
+    gpus = [] if cpu_asked and gpus_per_run is None else visible_gpus()
+    if gpus_per_run is None:
+        gpus_per_run = 1.0 if gpus else 0.0
+    slots = make_slots(gpus, gpus_per_run, args.jobs, usable_cores(), args.cpus_per_run)
+    where = f"on GPUs {','.join(gpus)} ({gpus_per_run:g} per run)" if gpus_per_run else "on CPU"
+    print(f"local: {len(slots)} runs at a time {where}, {slots[0].threads} threads each; "
+          "Ctrl-C makes every run checkpoint and stop")
+    _, interrupted = run_local(planned, slots, args.retry_failed)
+    return interrupted
+
+
+def _slurm_options(args: argparse.Namespace, root: Path) -> Any:
+    from md_bench.launch.slurm import SlurmOptions
+
+    gpus = 1.0 if args.gpus_per_run is None else args.gpus_per_run
+    if gpus != int(gpus):
+        raise UserError(f"--gpus-per-run {gpus:g}: Slurm gives whole GPUs to a job; use 0, 1, 2, ...")
+    extra = {}
+    for item in args.slurm_extra or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise UserError(f"--slurm-extra {item!r} is not KEY=VALUE (e.g. account=abc)")
+        extra[key.strip()] = value.strip()
+    return SlurmOptions(folder=root / ".submitit" / "%j", cluster=args.submitit_cluster, partition=args.partition,
+                        time_min=args.time, gpus=int(gpus), cpus=args.cpus_per_run or 4, mem_gb=args.mem_gb,
+                        array_parallelism=args.slurm_array_parallelism, signal_delay_s=args.slurm_signal_delay,
+                        max_requeues=args.slurm_max_requeues, extra=extra, setup=tuple(args.slurm_setup or ()))
+
+
+def _run_slurm(args: argparse.Namespace, root: Path, specs: list[RunSpec]) -> bool | None:
+    """Submit the array; None when it was only queued (the sweep goes on without this process)."""
+    from md_bench.launch.slurm import collect, submit
+
+    options = _slurm_options(args, root)
+    jobs = submit(specs, options)
+    ids = sorted({str(job.job_id).split("_")[0] for job in jobs})
+    print(f"submitit ({options.cluster}): {len(jobs)} array tasks as job {', '.join(ids)}, "
+          f"{options.gpus} GPUs and {options.cpus} CPUs each, logs in {root / '.submitit'}")
+    if not (args.wait or options.cluster == "local"):
+        print(f"queued; follow with: md-bench status {root}   (rerun the same command to resume anything unfinished)")
+        return None
+    collect(jobs, specs)
+    return False
+
+
+def _run_ray(args: argparse.Namespace, specs: list[RunSpec]) -> bool:
+    from md_bench.launch.ray_tasks import RayOptions, run_ray
+
+    options = RayOptions(address=args.address, cpus=float(args.cpus_per_run or 1), gpus=args.gpus_per_run,
+                         max_retries=args.max_retries)
+    _, interrupted = run_ray(specs, options)
+    return interrupted
+
+
+def run_sweep(args: argparse.Namespace, overrides: list[str]) -> int:
+    """Plan the sweep, print it, and (unless --dry-run) launch what is left; the exit code."""
+    root, planned = plan_sweep(args, overrides)
+    if args.dry_run:
+        _print_plan(root, planned)
+        return 0
+    specs = [run.spec for run in planned]
+    write_manifest(root, specs, shlex.join(["md-bench", *sys.argv[1:]]))
+    print(f"sweep in {root}: {_summary(planned)}")
+    _report_failed(planned)
+    launch = [run.spec for run in planned if run.to_launch]
+    waiting = any(run.state == "running" for run in planned)
+    if not launch and not (waiting and args.launcher == "local"):
+        interrupted = False
+    elif args.launcher == "local":
+        interrupted = _run_local(args, planned, overrides)
+    elif args.launcher == "slurm":
+        queued = _run_slurm(args, root, launch)
+        if queued is None:
+            return 0
+        interrupted = queued
+    else:
+        interrupted = _run_ray(args, launch)
+    return _finish(specs, args.retry_failed, interrupted)
+
+
+def _cmd_status(args: argparse.Namespace) -> int:
+    from md_bench.launch.status import collect_status, format_status
+
+    root = Path(args.results)
+    print(format_status(collect_status(root), root))
+    return 0
+
+
+def register(subparsers: Any) -> None:
+    """Add ``md-bench status [RESULTS_DIR]``."""
+    status = subparsers.add_parser("status", help="table of the runs under a results directory and their state")
+    status.add_argument("results", nargs="?", default=DEFAULT_RESULTS,
+                        help=f"root of the run directories (default {DEFAULT_RESULTS})")
+    status.set_defaults(func=_cmd_status)
+

@@ -1,0 +1,213 @@
+"""`md-bench tables` and `md-bench plots` end to end, through argparse (and md_bench.cli.main if present)."""
+
+import argparse
+import importlib
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from md_bench.analysis.commands import parse_steps, register
+from md_bench.errors import UserError
+
+
+def run_cli(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="md-bench")
+    register(parser.add_subparsers(required=True))
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+@pytest.fixture
+def tree(tmp_path, make_run):
+    """Two tasks; dreamerv3 climbs 1 point per 1k steps to 100, md_h15 twice as fast, 2 seeds each."""
+    root = tmp_path / "runs"
+    steps = list(range(0, 100_001, 10_000))
+    for seed, offset in ((0, -1.0), (1, 1.0)):
+        for task in ("walker_walk", "hopper_hop"):
+            make_run(root, "dreamerv3", task, seed, steps, [min(100.0, s / 1000) + offset for s in steps])
+            make_run(root, "md_h15", task, seed, steps, [min(100.0, s / 500) + offset for s in steps])
+    make_run(root, "md_h15", "walker_walk", 2, steps[:3], [0, 1, 2], status="running", budget=100_000)
+    return root
+
+
+def test_parse_steps():
+    assert parse_steps("1M") == 1e6 and parse_steps("500k") == 5e5 and parse_steps("2e4") == 2e4
+    with pytest.raises(argparse.ArgumentTypeError, match="not a number of env steps"):
+        parse_steps("lots")
+
+
+@pytest.mark.parametrize("fmt,suffix", [("markdown", ".md"), ("latex", ".tex"), ("csv", ".csv")])
+def test_tables_from_a_results_tree(tree, tmp_path, capsys, fmt, suffix):
+    out = tmp_path / "tables"
+    assert run_cli(["tables", str(tree), "--format", fmt, "--out", str(out), "--final-window", "0"]) == 0
+    printed = capsys.readouterr().out
+    names = sorted(p.name for p in out.iterdir())
+    assert names == sorted(
+        [
+            f"{k}{suffix}"
+            for k in (
+                "performance",
+                "threshold_90",
+                "threshold_85",
+                "threshold_80",
+                "threshold_75",
+                "speedup_90",
+                "speedup_85",
+                "speedup_80",
+                "speedup_75",
+            )
+        ]
+        + ["reference_max.csv"]
+    )
+    assert "partial runs excluded (pass --include-partial to include them)" in printed
+    assert "| Walker Walk | **100.0 ± 1.0** | **100.0 ± 1.0** |" in printed  # 99 and 101; a tie: both bold
+    # Thresholds from the seed-mean curves (mean = the noiseless line): M = 100; 90 -> 90k vs 45k -> grid 50k.
+    assert "| Walker Walk | <u>90.0k</u> | **50.0k** |" in printed
+    assert "| **Ratio of mean steps** | 1.80x (2/2) |" in printed
+    assert "Threshold X% = X/100 x dreamerv3's maximum return per task" in printed
+
+
+def test_tables_csv_numbers_and_include_partial(tree, tmp_path):
+    out = tmp_path / "t"
+    assert (
+        run_cli(
+            [
+                "tables",
+                str(tree),
+                "--format",
+                "csv",
+                "--out",
+                str(out),
+                "--include-partial",
+                "--hit",
+                "per-seed",
+                "--thresholds",
+                "90",
+            ]
+        )
+        == 0
+    )
+    thr = pd.read_csv(out / "threshold_90.csv", dtype=str, keep_default_na=False)
+    row = thr[(thr.task == "walker_walk") & (thr.method == "md_h15")].iloc[0]
+    # Seeds 0 and 1 reach 90 at 50k and 50k (45.5k and 44.5k on the line); the partial seed 2 never does.
+    assert (row["mean"], row["std"], row["note"]) == ("50.0", "0.0", "2/3")
+    assert not list(out.glob(".*.tmp"))  # atomic writes leave no temporary files
+
+
+def test_tables_claims_on_the_paper(tmp_path, capsys):
+    assert run_cli(["tables", "paper", "--claims", "--out", str(tmp_path)]) == 0
+    text = (tmp_path / "claims.txt").read_text()
+    assert "6 of 8 claims reproduced" in text
+    assert text.count("MATCHES") == 6 and text.count("NOT REPRODUCED") == 2
+    assert (
+        "formula: ratio of mean steps, mean(dreamerv3) / mean(md_h15), over the 19 tasks both reach" in text
+    )
+    assert "6 of 8 claims reproduced" in capsys.readouterr().out
+
+
+def test_bad_option_values_are_argparse_errors(tmp_path, capsys):
+    for argv in (["--thresholds", "90,x"], ["--thresholds", "150"], ["--budget", "-5"]):
+        with pytest.raises(SystemExit) as e:
+            run_cli(["tables", "paper", "--out", str(tmp_path), *argv])
+        assert e.value.code == 2
+    assert "argument --budget: env steps must be > 0, got '-5'" in capsys.readouterr().err
+
+
+def test_tables_user_errors(tmp_path, tree):
+    with pytest.raises(UserError, match="no such file or directory"):
+        run_cli(["tables", str(tmp_path / "missing"), "--out", str(tmp_path / "o")])
+    with pytest.raises(UserError, match="threshold tables for 90, 85, 80, 75% only, not 70"):
+        run_cli(["tables", "paper", "--thresholds", "70", "--out", str(tmp_path / "o")])
+    with pytest.raises(UserError, match="reference method 'nope' is not in the source"):
+        run_cli(["tables", str(tree), "--reference", "nope", "--out", str(tmp_path / "o")])
+
+
+def test_plots_write_png_and_pdf(tree, tmp_path, capsys):
+    out = tmp_path / "plots"
+    assert run_cli(["plots", str(tree), "--out", str(out), "--reps", "20"]) == 0
+    for stem in ("curves", "aggregates", "profiles", "improvement"):
+        assert (out / f"{stem}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert (out / f"{stem}.pdf").read_bytes()[:5] == b"%PDF-"
+    agg = pd.read_csv(out / "aggregates.csv")
+    iqm = agg[(agg.method == "dreamerv3") & (agg.metric == "Mean")].iloc[0]
+    # Final returns over the last 10% (steps 90k, 100k): (89 + 99) / 2 and (91 + 101) / 2; mean 95 / max 100.
+    assert iqm["point"] == pytest.approx(0.95)
+    poi = pd.read_csv(out / "improvement.csv")
+    assert list(poi[["x", "y"]].itertuples(index=False, name=None)) == [("md_h15", "dreamerv3")]
+    printed = capsys.readouterr().out
+    assert "| dreamerv3 |" in printed and "md_h15 > dreamerv3" in printed
+    assert not list(out.glob(".*.tmp"))
+
+
+def test_plots_with_a_norm_table_and_from_a_scores_file(tmp_path):
+    records = [
+        {
+            "task": f"dmc_{t}",
+            "method": m,
+            "seed": s,
+            "xs": list(range(0, 50_001, 5_000)),
+            "ys": list(np.linspace(0, top, 11) + s),
+        }
+        for t in ("walker_walk", "cheetah_run")
+        for m, top in (("dreamerv3", 500), ("md_h5", 700))
+        for s in range(3)
+    ]
+    path = tmp_path / "scores.json"
+    path.write_text(json.dumps(records))
+    norm = tmp_path / "norm.csv"
+    norm.write_text("task,min,max\nwalker_walk,0,1000\ncheetah_run,0,1000\n")
+    out = tmp_path / "p"
+    assert (
+        run_cli(
+            [
+                "plots",
+                str(path),
+                "--out",
+                str(out),
+                "--reps",
+                "10",
+                "--norm-table",
+                str(norm),
+                "--band",
+                "std",
+            ]
+        )
+        == 0
+    )
+    agg = pd.read_csv(out / "aggregates.csv")
+    # Last 10% of 50k steps: 45k and 50k -> (450 + 500) / 2 + mean seed offset 1 = 476 -> 0.476.
+    assert agg[(agg.method == "dreamerv3") & (agg.metric == "Mean")]["point"].item() == pytest.approx(0.476)
+
+
+def test_plots_refuse_the_paper(tmp_path):
+    with pytest.raises(UserError, match="the paper ships tables, not learning curves"):
+        run_cli(["plots", "paper", "--out", str(tmp_path)])
+
+
+def test_through_the_md_bench_cli(tmp_path, capsys):
+    try:
+        cli = importlib.import_module("md_bench.cli")
+    except ImportError:
+        pytest.skip("md_bench/cli.py does not exist yet")
+    if not hasattr(cli, "main"):
+        pytest.skip("md_bench.cli has no main yet")
+    assert cli.main(["tables", "paper", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "performance.md").is_file()
+
+
+def test_no_heavy_or_forbidden_imports():
+    code = (
+        "import sys\n"
+        "import md_bench.analysis.commands\n"
+        "heavy = [m for m in ('pandas', 'matplotlib', 'rliable', 'scipy') if m in sys.modules]\n"
+        "assert not heavy, heavy\n"
+        "import md_bench.analysis.reports, md_bench.analysis.plotting, md_bench.analysis.synthetic\n"
+        "bad = [m for m in sys.modules\n"
+        "       if m.split('.')[0] in ('torch', 'md_envs') or m.startswith('md_bench.agents')]\n"
+        "assert not bad, bad\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)

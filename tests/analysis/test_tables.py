@@ -1,0 +1,145 @@
+"""Marks, the average row, the performance table, speedups and rendering, with hand-computable answers."""
+
+import math
+
+import pytest
+
+from md_bench.analysis.render import to_csv, to_latex, to_markdown
+from md_bench.analysis.speedup import speedup_table
+from md_bench.analysis.tables import Cell, Table, performance_table, rank_markers
+from md_bench.errors import UserError
+
+
+def test_rank_markers_best_bold_second_underlined():
+    assert rank_markers({"a": 3.0, "b": 1.0, "c": 2.0}, "higher", 1) == {
+        "a": "bold",
+        "b": "none",
+        "c": "underline",
+    }
+    assert rank_markers({"a": 3.0, "b": 1.0, "c": 2.0}, "lower", 1) == {
+        "a": "none",
+        "b": "bold",
+        "c": "underline",
+    }
+
+
+def test_rank_markers_ties_share_a_mark_and_nan_is_never_marked():
+    # Competition ranking: two tied for best are both bold and nobody is second.
+    assert rank_markers({"a": 5.0, "b": 5.0, "c": 4.0}, "higher", 1) == {
+        "a": "bold",
+        "b": "bold",
+        "c": "none",
+    }
+    # Ties are judged on the printed value: 5.04 and 4.96 both print as 5.0.
+    assert rank_markers({"a": 5.04, "b": 4.96, "c": 4.0}, "higher", 1)["b"] == "bold"
+    marks = rank_markers({"a": math.nan, "b": 2.0, "c": 1.0}, "lower", 1)
+    assert marks == {"b": "underline", "c": "bold"}
+
+
+def test_performance_table_mean_std_average_row_and_marks(make_tidy):
+    # Final window 0 -> the last return of each seed. a: seeds end at 10 and 20 -> 15 +- 5 (ddof 0).
+    curves = make_tidy(
+        {
+            ("a", "t1", 0): ([0, 1], [0, 10]),
+            ("a", "t1", 1): ([0, 1], [0, 20]),
+            ("b", "t1", 0): ([0, 1], [0, 30]),
+            ("a", "t2", 0): ([0, 1], [0, 50]),
+            ("b", "t2", 0): ([0, 1], [0, 40]),
+        }
+    )
+    t = performance_table(curves, final_window=0.0, ddof=0)
+    a1 = t.cell("t1", "a")
+    assert (a1.value, a1.std) == (15.0, 5.0)
+    assert t.cell("t1", "b").marker == "bold" and a1.marker == "underline"
+    label, avg = t.summary[0]
+    assert label == "AVG. Score"
+    assert avg["a"].value == 32.5 and avg["b"].value == 35.0  # (15 + 50) / 2 and (30 + 40) / 2
+    assert avg["b"].marker == "bold"
+    assert any("Seeds per task: a 1-2 (fewer on t2 1); b 1" in line for line in t.footer)
+    t1 = performance_table(curves, final_window=0.0, ddof=1)
+    assert t1.cell("t1", "a").std == pytest.approx(7.0710678)
+    assert t1.cell("t1", "b").std is None and t1.cell("t1", "b").note == "1 seed"
+
+
+def test_average_row_uses_only_tasks_every_method_has(make_tidy):
+    curves = make_tidy(
+        {("a", "t1", 0): ([0], [10]), ("b", "t1", 0): ([0], [20]), ("a", "t2", 0): ([0], [99])}
+    )
+    t = performance_table(curves, final_window=0.0)
+    avg = dict(t.summary)["AVG. Score"]
+    assert avg["a"].value == 10.0  # t2 left out: b has no run there
+    assert any("left out because a method has no value: t2" in line for line in t.footer)
+
+
+def _thr(cells: dict) -> Table:
+    tasks = sorted({t for t, _ in cells})
+    return Table(
+        key="threshold_90",
+        title="x",
+        tasks=tasks,
+        methods=["dreamerv3", "md"],
+        cells=cells,
+        unit="k",
+        better="lower",
+    )
+
+
+def test_speedups_exclude_na_or_count_it_at_the_budget():
+    # t1: 100k vs 50k -> 2x; t2: 300k vs 100k -> 3x; t3: 400k vs N/A.
+    thr = _thr(
+        {
+            ("t1", "dreamerv3"): Cell(100.0),
+            ("t1", "md"): Cell(50.0),
+            ("t2", "dreamerv3"): Cell(300.0),
+            ("t2", "md"): Cell(100.0),
+            ("t3", "dreamerv3"): Cell(400.0),
+            ("t3", "md"): Cell(status="na"),
+        }
+    )
+    ex = speedup_table(thr, "dreamerv3", "exclude")
+    rows = dict(ex.summary)
+    assert ex.cell("t1", "md").value == 2.0 and ex.cell("t3", "md").status == "na"
+    assert rows["Mean of ratios"]["md"].value == 2.5  # (2 + 3) / 2
+    assert rows["Ratio of mean steps"]["md"].value == pytest.approx(
+        200 / 75
+    )  # mean(100, 300) / mean(50, 100)
+    assert rows["Max ratio"]["md"].value == 3.0 and rows["Max ratio"]["md"].note == "t2"
+    assert rows["Mean of ratios"]["md"].note == "2/3"
+    assert any("N/A excluded" in line for line in ex.footer)
+    bud = speedup_table(thr, "dreamerv3", "budget", {"t1": 1000.0, "t2": 1000.0, "t3": 800.0})
+    assert bud.cell("t3", "md").value == 0.5 and bud.cell("t3", "md").note == "at budget"  # 400 / 800
+    assert dict(bud.summary)["Mean of ratios"]["md"].value == pytest.approx((2 + 3 + 0.5) / 3)
+    assert any("N/A counted at the budget" in line for line in bud.footer)
+
+
+def test_speedup_needs_a_budget_and_a_known_reference():
+    thr = _thr({("t1", "dreamerv3"): Cell(1.0), ("t1", "md"): Cell(1.0)})
+    with pytest.raises(UserError, match="budget"):
+        speedup_table(thr, "dreamerv3", "budget", None)
+    with pytest.raises(UserError, match="reference method 'v9'"):
+        speedup_table(thr, "v9")
+
+
+def test_render_marks_na_and_summary_in_each_format():
+    t = _thr(
+        {
+            ("t1", "dreamerv3"): Cell(100.0, marker="underline"),
+            ("t1", "md"): Cell(50.0, marker="bold"),
+            ("t2", "dreamerv3"): Cell(10.0, std=2.0, marker="bold"),
+            ("t2", "md"): Cell(status="na"),
+        }
+    )
+    md = to_markdown(t)
+    assert "| T1 | <u>100.0k</u> | **50.0k** |" in md
+    assert "| T2 | **10.0k ± 2.0k** | N/A |" in md
+    tex = to_latex(t)
+    assert r"T1 & \underline{100.0k} & \textbf{50.0k} \\" in tex
+    assert r"\textbf{10.0k $\pm$ 2.0k} & N/A \\" in tex
+    assert r"\shortstack" not in tex and r"\textbf{Dreamer V3} & \textbf{md}" in tex
+    assert to_csv(t).splitlines() == [
+        "task,method,mean,std,marker,note",
+        "t1,dreamerv3,100.0,,underline,",
+        "t1,md,50.0,,bold,",
+        "t2,dreamerv3,10.0,2.0,bold,",
+        "t2,md,N/A,,none,",
+    ]
