@@ -32,7 +32,8 @@ EPISODE_FRAMES = 1000
 
 # The paper's "cup_catch" is dm_control's ball_in_cup domain, the one domain whose name has underscores.
 _DOMAIN_ALIASES = {"cup": "ball_in_cup"}
-# Camera 2 follows the quadruped from behind; DreamerV3, dreamerv3-torch and DrQ-v2 use it, 0 elsewhere.
+# Quadruped's camera 2 ("y") is a side view 4 m away that tracks the body; camera 0 there is a distant
+# fixed one. DreamerV3, dreamerv3-torch and DrQ-v2 use camera 2 for quadruped, 0 elsewhere.
 _CAMERAS = {"quadruped": 2}
 
 
@@ -63,19 +64,28 @@ def dmc_task(name: str) -> DMCTask:
 class _PixelObservation(gym.ObservationWrapper):
     """Replace the state dict by one RGB frame from a fixed camera, rendered once per agent step.
 
-    Wrapping ActionRepeat makes the frame come after the repeat, not after every physics step. The
-    camera (its MjvScene) is kept between frames instead of being rebuilt by ``physics.render`` each time.
+    Wrapping ActionRepeat makes the frame come after the repeat, not after every physics step. The camera
+    (its MjvScene) is kept between frames instead of being rebuilt by ``physics.render`` each time. It is
+    made at the first frame, not here: making it opens the GL context, and an env built only to read its
+    spaces (as gymnasium's AsyncVectorEnv does in the parent process) must not hold one when workers fork.
     """
 
     def __init__(self, env: gym.Env, size: int, camera: int):
-        from dm_control.mujoco.engine import Camera
-
         super().__init__(env)
+        n_cameras = env.unwrapped.physics.model.ncam
+        if not -1 <= camera < n_cameras:
+            raise ValueError(f"camera must be in -1..{n_cameras - 1} (-1 is the free camera), got {camera}")
         self.observation_space = gym.spaces.Box(0, 255, (size, size, 3), np.uint8)
-        self._camera = Camera(env.unwrapped.physics, height=size, width=size, camera_id=camera)
+        self._size, self._camera_id = size, camera
+        self._camera = None
 
     def observation(self, observation: Any) -> np.ndarray:
         """Render the current physics state; the camera's buffer is reused, so the frame is copied."""
+        if self._camera is None:
+            from dm_control.mujoco.engine import Camera
+
+            physics = self.env.unwrapped.physics
+            self._camera = Camera(physics, height=self._size, width=self._size, camera_id=self._camera_id)
         return np.ascontiguousarray(self._camera.render())
 
     def close(self) -> None:
@@ -153,7 +163,8 @@ def make_dmc(
 
     Rendering: ``render_mode="rgb_array"`` makes ``env.render()`` return ``(render_size, render_size, 3)``
     uint8 frames from the same camera for videos, separate from the observation. Needs an OpenGL backend
-    (``MUJOCO_GL``, egl by default); EGL contexts cannot be pickled, so make the env inside each worker.
+    (``MUJOCO_GL``, egl by default). The GL context opens at the first frame; it cannot be pickled or
+    forked, so make the env inside each worker process.
 
     Version history: v0, shimmy 2.1 / dm_control 1.0.52.
     """
@@ -173,7 +184,11 @@ def make_dmc(
     # function runs as the entry point of an md_envs id, gymnasium.make sets the right spec afterwards.
     env.unwrapped.spec = None
     env = ActionRepeat(NormalizeAction(env), action_repeat)
-    env = _PixelObservation(env, size, camera) if obs_type == "pixels" else _ProprioObservation(env)
+    try:
+        env = _PixelObservation(env, size, camera) if obs_type == "pixels" else _ProprioObservation(env)
+    except ValueError:
+        env.close()
+        raise
     # One rendered video frame per agent step.
     env.metadata = {"render_modes": ["rgb_array"], "render_fps": 1.0 / (control_timestep * action_repeat)}
     return env

@@ -31,8 +31,12 @@ RECOMPUTED_AVG_LABEL = "AVG. recomputed"
 
 
 def default_paper_dir() -> Path:
-    """`results/paper/` of the repository this package lives in."""
-    return Path(__file__).resolve().parents[2] / "results" / "paper"
+    """`results/paper/` of the repository this package lives in, else of the working directory.
+
+    The second place serves a non-editable install run from a checkout.
+    """
+    beside = Path(__file__).resolve().parents[2] / "results" / "paper"
+    return beside if beside.is_dir() else Path.cwd() / "results" / "paper"
 
 
 @dataclass(frozen=True)

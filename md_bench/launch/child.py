@@ -61,34 +61,41 @@ def _last_line(path: Path) -> str:
     try:
         with open(path, "rb") as handle:
             handle.seek(max(0, path.stat().st_size - 4096))
-            lines = [line.strip() for line in handle.read().decode(errors="replace").splitlines() if line.strip()]
+            text = handle.read().decode(errors="replace")
     except OSError:
         return ""
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
     return lines[-1] if lines else ""
+
+
+#: How a worker's exit code reads: (state, message); None messages are filled in from the run.
+_EXITS = {
+    worker.EXIT_DONE: ("done", ""),
+    worker.EXIT_FAILED: ("failed", None),
+    worker.EXIT_STOPPED: ("stopped", "checkpoint written; resumes on the next sweep"),
+    worker.EXIT_BUSY: ("busy", "held by another process; left alone"),
+    worker.EXIT_USER_ERROR: ("user_error", None),
+    # SIGTERM outside the training loop (while setting up, or during the final save): nothing is lost.
+    -signal.SIGTERM: ("stopped", "SIGTERM outside the training loop; resumes from its last checkpoint"),
+}
 
 
 def read_outcome(spec: RunSpec, exit_code: int | None) -> Outcome:
     """Classify an ended attempt by the worker's exit code and what run.json now says."""
     run = RunDir(spec.out)
     meta = run.read_meta() if run.exists() else {}
-    steps = int(meta.get("env_steps") or 0)
-    common = {"key": spec.key, "exit_code": exit_code, "budget": spec.budget, "last_eval": meta.get("last_eval")}
-    if exit_code == worker.EXIT_DONE:
-        return Outcome(state="done", env_steps=steps, **common)
-    if exit_code == worker.EXIT_FAILED:
-        return Outcome(state="failed", env_steps=steps, message=meta.get("error") or _last_line(spec.out / LAUNCH_LOG),
-                       **common)
-    if exit_code == worker.EXIT_STOPPED:
-        return Outcome(state="stopped", env_steps=steps, message="checkpoint written; resumes on the next sweep",
-                       **common)
-    if exit_code == worker.EXIT_BUSY:
-        return Outcome(state="busy", env_steps=checkpoint_steps(spec.out),
-                       message="held by another process; left alone", **common)
-    if exit_code == worker.EXIT_USER_ERROR:
-        return Outcome(state="user_error", message=_last_line(spec.out / LAUNCH_LOG), **common)
-    how = f"killed by {signal.Signals(-exit_code).name}" if exit_code and exit_code < 0 else f"exit code {exit_code}"
-    return Outcome(state="crashed", env_steps=checkpoint_steps(spec.out),
-                   message=f"{how}; resumes from its last checkpoint on the next sweep", **common)
+    if exit_code in _EXITS:
+        state, message = _EXITS[exit_code]
+    elif exit_code is not None and exit_code < 0:
+        name = signal.Signals(-exit_code).name
+        state, message = "crashed", f"killed by {name}; resumes from its last checkpoint"
+    else:
+        state, message = "crashed", f"exit code {exit_code}; resumes from its last checkpoint"
+    if message is None:
+        message = (meta.get("error") if state == "failed" else None) or _last_line(spec.out / LAUNCH_LOG)
+    finished = state in ("done", "failed")
+    steps = int(meta.get("env_steps") or 0) if finished else checkpoint_steps(spec.out)
+    return Outcome(spec.key, state, exit_code, steps, spec.budget, meta.get("last_eval"), message)
 
 
 def job_env(cpus: int, cpu_only: bool, base: dict[str, str] | None = None) -> dict[str, str]:
@@ -134,13 +141,15 @@ class ChildRun:
         self._outcome: Outcome | None = None
 
     def start(self) -> ChildRun:
-        """Start the worker in its own session (a terminal's Ctrl-C reaches only the sweep, which forwards it)."""
+        """Start the worker in a session of its own (Ctrl-C in a terminal reaches only the sweep)."""
         self.spec.out.mkdir(parents=True, exist_ok=True)
-        preexec = functools.partial(_die_with_parent, os.getpid()) if sys.platform.startswith("linux") else None
+        linux = sys.platform.startswith("linux")
+        preexec = functools.partial(_die_with_parent, os.getpid()) if linux else None
+        command = worker_command(self.spec)
         with open(self.spec.out / LAUNCH_LOG, "ab") as log:
-            log.write(f"=== {time.strftime('%Y-%m-%d %H:%M:%S')} {' '.join(worker_command(self.spec))}\n".encode())
+            log.write(f"=== {time.strftime('%Y-%m-%d %H:%M:%S')} {' '.join(command)}\n".encode())
             log.flush()
-            self.process = subprocess.Popen(worker_command(self.spec), env=self.env, stdout=log,
+            self.process = subprocess.Popen(command, env=self.env, stdout=log,
                                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                             start_new_session=True, preexec_fn=preexec)
         threading.Thread(target=self._reap, name=f"reap-{self.process.pid}", daemon=True).start()

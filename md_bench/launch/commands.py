@@ -15,8 +15,16 @@ from pathlib import Path
 from typing import Any
 
 from md_bench.errors import UserError
-from md_bench.launch.plan import PlannedRun, RunSpec, classify, expand, parse_list, parse_seeds, resolve_tasks
-from md_bench.launch.plan import write_manifest
+from md_bench.launch.plan import (
+    PlannedRun,
+    RunSpec,
+    classify,
+    expand,
+    parse_list,
+    parse_seeds,
+    resolve_tasks,
+    write_manifest,
+)
 from md_bench.launch.plugins import load_plugins
 
 __all__ = ["add_sweep_arguments", "is_sweep", "plan_sweep", "register", "run_sweep"]
@@ -28,47 +36,51 @@ EXIT_INTERRUPTED = 130
 def add_sweep_arguments(run_parser: argparse.ArgumentParser) -> None:
     """Add the sweep options to ``md-bench run`` (``--algo`` and ``--env`` may then be comma lists)."""
     run_parser.set_defaults(sweep_env_default=run_parser.get_default("env"))
-    sweep = run_parser.add_argument_group("sweeps", "many runs at once: --suite, --tasks, --seeds, or comma lists "
-                                          "in --algo/--env; each run in <results>/<suite>/<algo>/<task>/seed_<k>")
-    sweep.add_argument("--suite", help="every task of a suite (dmc20, three-ring); --tasks picks some of them")
-    sweep.add_argument("--tasks", help="comma list of tasks, e.g. walker_walk,cheetah_run")
-    sweep.add_argument("--seeds", help="a count (5 = seeds 0..4) or a comma list (0,3,4)")
-    sweep.add_argument("--results", default=DEFAULT_RESULTS, help=f"root of the run directories (default {DEFAULT_RESULTS})")
-    sweep.add_argument("--launcher", choices=("local", "slurm", "ray"), default="local",
-                       help="local processes (default), a Slurm job array via submitit, or Ray tasks")
-    sweep.add_argument("--retry-failed", action="store_true", help="rerun runs whose run.json says failed")
-    sweep.add_argument("--jobs", type=int, help="local: runs at a time (default: every GPU slot, or every core)")
-    sweep.add_argument("--gpus-per-run", type=float,
-                       help="GPUs per run: 1 (default when GPUs are visible), 0.5 packs two per GPU, 0 = CPU")
-    sweep.add_argument("--cpus-per-run", type=int,
-                       help="CPU cores per run (default: local an equal share, Slurm 4, Ray 1)")
-    slurm = run_parser.add_argument_group("Slurm (--launcher slurm; needs pip install 'md-bench[slurm]')")
-    slurm.add_argument("--partition", help="Slurm partition")
-    slurm.add_argument("--time", type=float, default=24 * 60,
-                       help="time limit per array task in minutes (default 1440); longer runs are requeued and resume")
-    slurm.add_argument("--slurm-array-parallelism", type=int, default=64, help="array tasks running at once (default 64)")
-    slurm.add_argument("--mem-gb", type=float, help="memory per array task in GB")
-    slurm.add_argument("--slurm-signal-delay", type=int, default=120,
-                       help="seconds between Slurm's warning signal and the time limit (default 120)")
-    slurm.add_argument("--slurm-max-requeues", type=int, default=30, help="timeouts a run may be requeued after (default 30)")
-    slurm.add_argument("--slurm-extra", nargs="+", action="extend", metavar="KEY=VALUE",
-                       help="more sbatch options, e.g. account=abc qos=high constraint=a100")
-    slurm.add_argument("--slurm-setup", nargs="+", action="extend", metavar="LINE",
-                       help="shell lines run before each task, e.g. 'module load cuda'")
-    slurm.add_argument("--submitit-cluster", choices=("slurm", "local"), default="slurm",
-                       help="local: run the job array with submitit's local executor on this machine (a dry run "
-                            "of the Slurm path; implies --wait)")
-    slurm.add_argument("--wait", action="store_true", help="block until the job array ends and report each run")
-    ray = run_parser.add_argument_group("Ray (--launcher ray; needs pip install 'md-bench[ray]')")
-    ray.add_argument("--address", help="an existing Ray cluster (auto, ray://host:10001); default: a local instance")
-    ray.add_argument("--max-retries", type=int, default=3, help="retries of a task whose worker died (default 3)")
+    sweep = run_parser.add_argument_group(
+        "sweeps", "many runs at once: --suite, --tasks, --seeds, or comma lists in --algo/--env; "
+        "each run goes to <results>/<suite>/<algo>/<task>/seed_<k>")
+    add = sweep.add_argument
+    add("--suite", help="every task of a suite (dmc20, three-ring); --tasks picks some of them")
+    add("--tasks", help="comma list of tasks, e.g. walker_walk,cheetah_run")
+    add("--seeds", help="a count (5 = seeds 0..4) or a comma list (0,3,4)")
+    add("--results", default=DEFAULT_RESULTS, help=f"root of the run directories (default {DEFAULT_RESULTS})")
+    add("--launcher", choices=("local", "slurm", "ray"), default="local",
+        help="local processes (default), a Slurm job array via submitit, or Ray tasks")
+    add("--retry-failed", action="store_true", help="rerun runs whose run.json says failed")
+    add("--jobs", type=int, help="local: runs at a time (default: one per GPU slot, or per core)")
+    add("--gpus-per-run", type=float,
+        help="GPUs per run: 1 (default when GPUs are visible), 0.5 packs two runs per GPU, 0 = CPU only")
+    add("--cpus-per-run", type=int, help="CPU cores per run (default: local an equal share, Slurm 4, Ray 1)")
+
+    slurm = run_parser.add_argument_group("Slurm (--launcher slurm; pip install 'md-bench[slurm]')")
+    add = slurm.add_argument
+    add("--partition", help="Slurm partition")
+    add("--time", type=float, default=24 * 60,
+        help="time limit per array task in minutes (default 1440); a longer run is requeued and resumes")
+    add("--slurm-array-parallelism", type=int, default=64, help="array tasks at once (default 64)")
+    add("--mem-gb", type=float, help="memory per array task in GB")
+    add("--slurm-signal-delay", type=int, default=120,
+        help="seconds between Slurm's warning signal and the time limit (default 120)")
+    add("--slurm-max-requeues", type=int, default=30, help="requeues after timeouts per run (default 30)")
+    add("--slurm-extra", nargs="+", action="extend", metavar="KEY=VALUE",
+        help="more sbatch options, e.g. account=abc qos=high constraint=a100")
+    add("--slurm-setup", nargs="+", action="extend", metavar="LINE",
+        help="shell lines run before each task, e.g. 'module load cuda'")
+    add("--submitit-cluster", choices=("slurm", "local"), default="slurm",
+        help="local: the same job array through submitit's local executor on this machine (implies --wait)")
+    add("--wait", action="store_true", help="block until the job array ends and report each run")
+
+    ray = run_parser.add_argument_group("Ray (--launcher ray; pip install 'md-bench[ray]')")
+    add = ray.add_argument
+    add("--address", help="an existing Ray cluster (auto, ray://host:10001); default: a local instance")
+    add("--max-retries", type=int, default=3, help="retries of a task whose worker died (default 3)")
 
 
 def is_sweep(args: argparse.Namespace) -> bool:
     """Whether ``md-bench run`` was asked for more than one run (or for sweep bookkeeping via --seeds)."""
-    return bool(getattr(args, "suite", None) or getattr(args, "tasks", None)
-                or getattr(args, "seeds", None) is not None
-                or "," in (getattr(args, "algo", None) or "") or "," in (getattr(args, "env", None) or ""))
+    lists = "," in (getattr(args, "algo", None) or "") or "," in (getattr(args, "env", None) or "")
+    return bool(getattr(args, "suite", None) or getattr(args, "tasks", None) or lists
+                or getattr(args, "seeds", None) is not None)
 
 
 def _tasks(args: argparse.Namespace) -> list[str]:
@@ -100,7 +112,8 @@ def plan_sweep(args: argparse.Namespace, overrides: list[str]) -> tuple[Path, li
 def _summary(planned: list[PlannedRun]) -> str:
     counts = Counter(run.state for run in planned)
     words = {"new": "to start", "resume": "to resume", "retry": "to retry", "done": "done (skipped)",
-             "failed": "failed (skipped; --retry-failed reruns them)", "running": "held by another process"}
+             "failed": "failed (skipped; --retry-failed reruns them)",
+             "running": "held by another process"}
     parts = [f"{counts[state]} {words[state]}" for state in words if counts[state]]
     return f"{len(planned)} runs: " + ", ".join(parts)
 
@@ -129,8 +142,8 @@ def _report_failed(planned: list[PlannedRun]) -> None:
 def _finish(specs: list[RunSpec], retry_failed: bool, interrupted: bool) -> int:
     """Re-read every run's directory and say where the sweep stands; the exit code."""
     final = [classify(spec, retry_failed) for spec in specs]
-    counts = Counter("done" if r.state == "done" else "failed" if r.state in ("failed", "retry") else "unfinished"
-                     for r in final)
+    groups = {"done": "done", "failed": "failed", "retry": "failed"}
+    counts = Counter(groups.get(run.state, "unfinished") for run in final)
     line = f"sweep: {counts['done']}/{len(final)} done"
     if counts["failed"]:
         line += f", {counts['failed']} failed (md-bench status shows why; --retry-failed reruns them)"
@@ -170,10 +183,11 @@ def _slurm_options(args: argparse.Namespace, root: Path) -> Any:
         if not sep or not key:
             raise UserError(f"--slurm-extra {item!r} is not KEY=VALUE (e.g. account=abc)")
         extra[key.strip()] = value.strip()
-    return SlurmOptions(folder=root / ".submitit" / "%j", cluster=args.submitit_cluster, partition=args.partition,
-                        time_min=args.time, gpus=int(gpus), cpus=args.cpus_per_run or 4, mem_gb=args.mem_gb,
-                        array_parallelism=args.slurm_array_parallelism, signal_delay_s=args.slurm_signal_delay,
-                        max_requeues=args.slurm_max_requeues, extra=extra, setup=tuple(args.slurm_setup or ()))
+    return SlurmOptions(
+        folder=root / ".submitit" / "%j", cluster=args.submitit_cluster, partition=args.partition,
+        time_min=args.time, gpus=int(gpus), cpus=args.cpus_per_run or 4, mem_gb=args.mem_gb,
+        array_parallelism=args.slurm_array_parallelism, signal_delay_s=args.slurm_signal_delay,
+        max_requeues=args.slurm_max_requeues, extra=extra, setup=tuple(args.slurm_setup or ()))
 
 
 def _run_slurm(args: argparse.Namespace, root: Path, specs: list[RunSpec]) -> bool | None:
@@ -186,7 +200,8 @@ def _run_slurm(args: argparse.Namespace, root: Path, specs: list[RunSpec]) -> bo
     print(f"submitit ({options.cluster}): {len(jobs)} array tasks as job {', '.join(ids)}, "
           f"{options.gpus} GPUs and {options.cpus} CPUs each, logs in {root / '.submitit'}")
     if not (args.wait or options.cluster == "local"):
-        print(f"queued; follow with: md-bench status {root}   (rerun the same command to resume anything unfinished)")
+        print(f"queued; follow it with: md-bench status {root}  (rerunning the same command later resumes "
+              "anything left unfinished)")
         return None
     collect(jobs, specs)
     return False
@@ -237,7 +252,7 @@ def _cmd_status(args: argparse.Namespace) -> int:
 
 def register(subparsers: Any) -> None:
     """Add ``md-bench status [RESULTS_DIR]``."""
-    status = subparsers.add_parser("status", help="table of the runs under a results directory and their state")
+    status = subparsers.add_parser("status", help="the runs under a results directory and their states")
     status.add_argument("results", nargs="?", default=DEFAULT_RESULTS,
                         help=f"root of the run directories (default {DEFAULT_RESULTS})")
     status.set_defaults(func=_cmd_status)

@@ -50,7 +50,7 @@ def usable_cores() -> int:
 
 
 def visible_gpus(environ: dict[str, str] | None = None) -> list[str]:
-    """The GPU ids this process may hand out: ``CUDA_VISIBLE_DEVICES`` if set, else every device torch sees."""
+    """GPU ids this process may hand out: ``CUDA_VISIBLE_DEVICES`` if set, else every device torch sees."""
     env = os.environ if environ is None else environ
     text = env.get("CUDA_VISIBLE_DEVICES")
     if text is not None:
@@ -68,12 +68,13 @@ def visible_gpus(environ: dict[str, str] | None = None) -> list[str]:
 def _runs_per_gpu(gpus_per_run: float) -> int:
     per = round(1 / gpus_per_run)
     if abs(per * gpus_per_run - 1) > 1e-6:
-        raise UserError(f"--gpus-per-run {gpus_per_run:g} does not divide a GPU; use 1, 0.5, 0.25, ... or 0 (CPU)")
+        raise UserError(f"--gpus-per-run {gpus_per_run:g} does not divide a GPU; "
+                        "use 1, 0.5, 0.25, ... or 0 (CPU)")
     return per
 
 
-def make_slots(gpus: list[str], gpus_per_run: float, jobs: int | None, cores: int, cpus_per_run: int | None = None,
-               note: Callable[[str], Any] = print) -> list[Slot]:
+def make_slots(gpus: list[str], gpus_per_run: float, jobs: int | None, cores: int,
+               cpus_per_run: int | None = None, note: Callable[[str], Any] = print) -> list[Slot]:
     """The places runs go: GPUs shared ``1/gpus_per_run`` ways (or whole GPUs per run), within the cores.
 
     At most ``cores // cpus_per_run`` runs at a time (``cores`` when unset); each run gets
@@ -105,7 +106,8 @@ def make_slots(gpus: list[str], gpus_per_run: float, jobs: int | None, cores: in
     count = min(jobs or len(groups), len(groups))
     if count > fit:
         per = f" at {cpus_per_run} CPUs each" if cpus_per_run else ""
-        note(f"note: {count} runs at a time do not fit the {cores} usable cores{per}; running {fit} at a time")
+        note(f"note: {count} runs at a time do not fit the {cores} usable cores{per}; "
+             f"running {fit} at a time")
         count = fit
     threads = cpus_per_run or max(1, cores // count)
     return [Slot(i, groups[i], threads) for i in range(count)]
@@ -155,8 +157,8 @@ class _Tally:
         self.say = say
         for run in planned:
             if run.state in ("done", "failed"):
-                self.final[run.spec.key] = Outcome(run.spec.key, run.state, None, run.env_steps, run.spec.budget,
-                                                   message=run.error or "")
+                self.final[run.spec.key] = Outcome(run.spec.key, run.state, None, run.env_steps,
+                                                   run.spec.budget, message=run.error or "")
 
     def counts(self, active: int) -> str:
         done = sum(o.state == "done" for o in self.final.values())
@@ -169,8 +171,9 @@ class _Tally:
 
 
 def run_local(planned: list[PlannedRun], slots: list[Slot], retry_failed: bool = False, *,
-              say: Callable[[str], Any] = print, poll_s: float = 0.2, recheck_s: float = 2.0) -> tuple[dict[str, Outcome], bool]:
-    """Run every launchable run of ``planned`` in ``slots``; returns final outcomes by key and whether interrupted.
+              say: Callable[[str], Any] = print, poll_s: float = 0.2,
+              recheck_s: float = 2.0) -> tuple[dict[str, Outcome], bool]:
+    """Run the launchable runs of ``planned`` in ``slots``; returns the final outcomes and if interrupted.
 
     Runs held by another process are waited for and, once free, run here if still unfinished.
     """
@@ -189,7 +192,8 @@ def run_local(planned: list[PlannedRun], slots: list[Slot], retry_failed: bool =
             if interrupts.count > handled:
                 handled = interrupts.count
                 if handled == 1:
-                    say(f"stopping: {len(active)} runs write a checkpoint and stop (Ctrl-C again to kill them)")
+                    say(f"stopping: {len(active)} runs write a checkpoint and stop "
+                        "(Ctrl-C again kills them)")
                     for child in active.values():
                         child.terminate()
                 else:

@@ -115,7 +115,8 @@ def parse_seeds(text: str) -> list[int]:
                 raise ValueError(text)
             seeds = list(range(count))
     except ValueError:
-        raise UserError(f"--seeds takes a count (5 = seeds 0..4) or a comma list (0,3,4), got {text!r}") from None
+        raise UserError(f"--seeds takes a count (5 = seeds 0..4) or a comma list (0,3,4), "
+                        f"got {text!r}") from None
     if not seeds or any(seed < 0 for seed in seeds):
         raise UserError(f"--seeds must name non-negative seeds, got {text!r}")
     return seeds
@@ -127,7 +128,10 @@ def resolve_tasks(suite: str | None, tasks: list[str]) -> list[str]:
         if not tasks:
             raise UserError("a sweep needs tasks: give --suite (dmc20, three-ring) or --tasks a,b")
         return tasks
-    specs = md_envs.suite_tasks(suite)
+    try:
+        specs = md_envs.suite_tasks(suite)
+    except md_envs.UnknownEnvError as error:
+        raise UserError(str(error)) from None
     if not tasks:
         return [spec.task for spec in specs]
     names = {spec.task for spec in specs}
@@ -177,8 +181,8 @@ def _check_same_config(spec: RunSpec, meta: dict[str, Any]) -> None:
     if changed:
         key, old, new = changed[0]
         more = f" and {len(changed) - 1} more" if len(changed) > 1 else ""
-        raise UserError(f"{spec.out} belongs to a different config ({key}: {old!r} there, {new!r} asked{more}); "
-                        "use the same settings to resume the sweep, or another --results")
+        raise UserError(f"{spec.out} belongs to a different config ({key}: {old!r} there, {new!r} "
+                        f"asked{more}); use the same settings to resume the sweep, or another --results")
 
 
 def classify(spec: RunSpec, retry_failed: bool = False) -> PlannedRun:
@@ -210,7 +214,8 @@ def write_manifest(root: Path, specs: list[RunSpec], command: str) -> Path:
     path = Path(root) / MANIFEST_DIR / _manifest_name(specs)
     runs = [{"algo": s.algo, "task": s.task, "suite": s.suite, "seed": s.seed, "budget": s.budget,
              "dir": str(s.out.relative_to(root))} for s in specs]
-    atomic_write_text(path, json.dumps({"command": command, "written": time.time(), "runs": runs}, indent=1) + "\n")
+    record = {"command": command, "written": time.time(), "runs": runs}
+    atomic_write_text(path, json.dumps(record, indent=1) + "\n")
     return path
 
 

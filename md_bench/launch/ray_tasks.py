@@ -94,8 +94,8 @@ def run_ray(specs: list[RunSpec], options: RayOptions, say: Callable[[str], Any]
                 try:
                     outcome = ray.get(ref)
                 except Exception as error:  # retries exhausted, cancelled, or the task died
-                    lines = str(error).strip().splitlines()
-                    cause = next((ln for ln in reversed(lines) if "RunInterrupted" in ln), lines[-1] if lines else "")
+                    lines = str(error).strip().splitlines() or [type(error).__name__]
+                    cause = next((ln for ln in reversed(lines) if "RunInterrupted" in ln), lines[-1])
                     state = "stopped" if interrupted else "crashed"
                     outcome = Outcome(spec.key, state, None, 0, spec.budget, message=cause.strip())
                 outcomes[spec.key] = outcome

@@ -2,10 +2,11 @@
 
 Each array task runs ``SlurmRun``, which supervises one worker process. Slurm warns a job with SIGUSR2
 ``--slurm-signal-delay`` seconds before its time limit (and, with submitit, on preemption); submitit then
-calls ``SlurmRun.checkpoint``, which makes the worker write its checkpoint and stop, and returns a resubmission
-of the same run; submitit requeues the array task, and the requeued task resumes the run from that checkpoint.
-The state that resumes is the run's own checkpoint, not anything submitit pickles. Nothing on the submitting
-machine has to stay alive: the command returns once the array is queued (``--wait`` blocks until it ends).
+calls ``SlurmRun.checkpoint``, which makes the worker write its checkpoint and stop, and returns a
+resubmission of the same run; submitit requeues the array task, and the requeued task resumes the run from
+that checkpoint. What resumes is the run's own checkpoint, not anything submitit pickles. Nothing on the
+submitting machine has to stay alive: the command returns once the array is queued (``--wait`` blocks
+until it ends).
 """
 
 from __future__ import annotations
@@ -50,7 +51,8 @@ class SlurmRun:
     the worker so that it writes a checkpoint, and returns a resubmission of this run.
     """
 
-    def __init__(self, grace_s: float = 100.0, cpus: int = 4, cpu_only: bool = False, linger_s: float = 120.0):
+    def __init__(self, grace_s: float = 100.0, cpus: int = 4, cpu_only: bool = False,
+                 linger_s: float = 120.0):
         self.grace_s, self.cpus, self.cpu_only, self.linger_s = grace_s, cpus, cpu_only, linger_s
         self._child: ChildRun | None = None
         self._checkpointed = False
@@ -79,7 +81,8 @@ class SlurmRun:
         self._checkpointed = True
         if self._child is not None:
             self._child.stop(self.grace_s)
-        return helpers.DelayedSubmission(SlurmRun(self.grace_s, self.cpus, self.cpu_only, self.linger_s), spec)
+        again = SlurmRun(self.grace_s, self.cpus, self.cpu_only, self.linger_s)
+        return helpers.DelayedSubmission(again, spec)
 
 
 def _executor(options: SlurmOptions) -> Any:
@@ -91,10 +94,12 @@ def _executor(options: SlurmOptions) -> Any:
         return executor
     if options.cluster != "slurm":
         raise UserError(f"unknown submitit cluster {options.cluster!r}; allowed: slurm, local")
-    executor = submitit.AutoExecutor(folder=options.folder, cluster="slurm", slurm_max_num_timeout=options.max_requeues)
+    executor = submitit.AutoExecutor(folder=options.folder, cluster="slurm",
+                                     slurm_max_num_timeout=options.max_requeues)
     params: dict[str, Any] = dict(
-        name="md-bench", timeout_min=int(options.time_min), nodes=1, tasks_per_node=1, cpus_per_task=options.cpus,
-        gpus_per_node=options.gpus, slurm_array_parallelism=options.array_parallelism,
+        name="md-bench", timeout_min=int(options.time_min), nodes=1, tasks_per_node=1,
+        cpus_per_task=options.cpus, gpus_per_node=options.gpus,
+        slurm_array_parallelism=options.array_parallelism,
         slurm_signal_delay_s=options.signal_delay_s, slurm_additional_parameters=dict(options.extra),
     )
     if options.partition:
@@ -110,7 +115,8 @@ def _executor(options: SlurmOptions) -> Any:
 def submit(specs: list[RunSpec], options: SlurmOptions) -> list[Any]:
     """Queue one array task per spec; returns submitit's jobs (in the order of ``specs``)."""
     if options.signal_delay_s < 10:
-        raise UserError(f"--slurm-signal-delay {options.signal_delay_s} leaves no time to write a checkpoint; use >= 10")
+        raise UserError(f"--slurm-signal-delay {options.signal_delay_s} leaves no time to write a "
+                        "checkpoint; use >= 10")
     executor = _executor(options)
     grace = max(5.0, options.signal_delay_s - 10.0)
     callable_ = SlurmRun(grace, options.cpus, cpu_only=options.gpus == 0, linger_s=options.linger_s)
@@ -120,7 +126,7 @@ def submit(specs: list[RunSpec], options: SlurmOptions) -> list[Any]:
 def collect(jobs: list[Any], specs: list[RunSpec], say: Callable[[str], Any] = print) -> dict[str, Outcome]:
     """Wait for every job and report each as it ends; a job that ended without a result counts as crashed."""
     submitit = require("submitit")
-    by_job = {id(job): spec for job, spec in zip(jobs, specs)}
+    by_job = {id(job): spec for job, spec in zip(jobs, specs, strict=True)}
     outcomes: dict[str, Outcome] = {}
     for job in submitit.helpers.as_completed(jobs, poll_frequency=1.0):
         spec = by_job[id(job)]

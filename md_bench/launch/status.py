@@ -20,7 +20,8 @@ from md_bench.launch.plan import checkpoint_steps, read_manifests
 
 __all__ = ["RunStatus", "collect_status", "format_status"]
 
-STATES = ("running", "pending", "failed", "done")
+STATES = ("done", "running", "pending", "failed")
+_NOTE_WIDTH = 60
 
 
 @dataclass(frozen=True)
@@ -57,16 +58,17 @@ def _read_meta(run_dir: Path) -> dict[str, Any]:
 def _one(run_dir: Path, root: Path, planned: dict[str, Any] | None) -> RunStatus:
     meta = _read_meta(run_dir)
     parts = run_dir.relative_to(root).parts
-    guess = dict(zip(("suite", "algo", "task"), parts[-4:-1])) if len(parts) >= 4 else {}
-    info = {**guess, **(planned or {}), **{k: meta[k] for k in ("suite", "algo", "task", "seed") if k in meta}}
+    guess = dict(zip(("suite", "algo", "task"), parts[-4:-1], strict=True)) if len(parts) >= 4 else {}
+    recorded = {k: meta[k] for k in ("suite", "algo", "task", "seed") if k in meta}
+    info = {**guess, **(planned or {}), **recorded}
     seed = int(info.get("seed", parts[-1].removeprefix("seed_") if parts[-1].startswith("seed_") else -1))
     budget = int(meta.get("budget") or (planned or {}).get("budget") or 0)
     eval_step, last_eval = _last_eval(run_dir)
     found = holder(run_dir)
     status = meta.get("status")
     if found is not None:
-        state, steps, note = "running", max(eval_step, checkpoint_steps(run_dir), int(meta.get("env_steps") or 0)), \
-            f"on {found.describe()}"
+        steps = max(eval_step, checkpoint_steps(run_dir), int(meta.get("env_steps") or 0))
+        state, note = "running", f"on {found.describe()}"
     elif status == "done":
         state, steps, note = "done", int(meta.get("env_steps") or budget), ""
     elif status == "failed":
@@ -74,8 +76,8 @@ def _one(run_dir: Path, root: Path, planned: dict[str, Any] | None) -> RunStatus
     else:
         steps = checkpoint_steps(run_dir)
         state, note = "pending", (f"resumes from {steps} env steps" if meta else "not started")
-    return RunStatus(str(info.get("suite", "?")), str(info.get("algo", "?")), str(info.get("task", "?")), seed,
-                     steps, budget, last_eval, state, note)
+    names = [str(info.get(k, "?")) for k in ("suite", "algo", "task")]
+    return RunStatus(*names, seed, steps, budget, last_eval, state, note)
 
 
 def collect_status(root: Path) -> list[RunStatus]:
@@ -91,39 +93,41 @@ def collect_status(root: Path) -> list[RunStatus]:
     seen = {str(d.relative_to(root)) for d in dirs}
     for rel, run in planned.items():
         if rel not in seen:
-            rows.append(RunStatus(run["suite"], run["algo"], run["task"], int(run["seed"]), 0, int(run["budget"]),
-                                  None, "pending", "not started"))
+            rows.append(RunStatus(run["suite"], run["algo"], run["task"], int(run["seed"]), 0,
+                                  int(run["budget"]), None, "pending", "not started"))
     return sorted(rows, key=lambda r: (r.suite, r.algo, r.task, r.seed))
 
 
 def _table(header: list[str], rows: list[list[str]], right: set[int]) -> list[str]:
-    widths = [max(len(str(c)) for c in column) for column in zip(header, *rows)]
+    widths = [max(len(str(c)) for c in column) for column in zip(header, *rows, strict=True)]
     out = []
     for row in [header, *rows]:
-        cells = [c.rjust(w) if i in right else c.ljust(w) for i, (c, w) in enumerate(zip(row, widths))]
+        pairs = enumerate(zip(row, widths, strict=True))
+        cells = [c.rjust(w) if i in right else c.ljust(w) for i, (c, w) in pairs]
         out.append("  ".join(cells).rstrip())
     return out
 
 
 def format_status(rows: list[RunStatus], root: Path) -> str:
-    """The table ``md-bench status`` prints, with totals per state and overall progress."""
+    """The table ``md-bench status`` prints, the totals per state, and why each failed run failed."""
     if not rows:
         return f"no runs under {root}"
     several_suites = len({r.suite for r in rows}) > 1
-    header = (["suite"] if several_suites else []) + ["algo", "task", "seed", "env steps", "last eval", "state",
-                                                      "note"]
+    lead = ["suite"] if several_suites else []
+    header = [*lead, "algo", "task", "seed", "env steps", "last eval", "state", "note"]
     body = []
     for r in rows:
         last = "-" if r.last_eval is None else f"{r.last_eval:.1f}"
         steps = f"{r.env_steps}/{r.budget}" if r.budget else str(r.env_steps)
-        body.append(([r.suite] if several_suites else []) + [r.algo, r.task, str(r.seed), steps, last, r.state,
-                                                             r.note])
-    offset = 1 if several_suites else 0
-    lines = _table(header, body, right={offset + 2, offset + 3, offset + 4})
+        note = r.note if len(r.note) <= _NOTE_WIDTH else r.note[:_NOTE_WIDTH - 3] + "..."
+        suite = [r.suite] if several_suites else []
+        body.append([*suite, r.algo, r.task, str(r.seed), steps, last, r.state, note])
+    right = {len(lead) + 2, len(lead) + 3, len(lead) + 4}
+    lines = _table(header, body, right)
     counts = {state: sum(r.state == state for r in rows) for state in STATES}
     done_steps, all_steps = sum(r.env_steps for r in rows), sum(r.budget for r in rows)
     share = f" ({100 * done_steps / all_steps:.0f}%)" if all_steps else ""
-    lines.append("")
-    lines.append(f"totals: {len(rows)} runs: " + ", ".join(f"{counts[s]} {s}" for s in STATES)
-                 + f"; env steps {done_steps:,}/{all_steps:,}{share}")
+    states = ", ".join(f"{counts[s]} {s}" for s in STATES if counts[s])
+    lines += ["", f"totals: {len(rows)} runs: {states}; env steps {done_steps:,}/{all_steps:,}{share}"]
+    lines += [f"failed: {r.algo}/{r.task}/seed_{r.seed}: {r.note}" for r in rows if r.state == "failed"]
     return "\n".join(lines)

@@ -31,7 +31,8 @@ EXIT_STOPPED = 75  # stopped by a signal after writing a checkpoint; rerun to re
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m md_bench.launch.worker", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m md_bench.launch.worker",
+                                     description=__doc__.splitlines()[0])
     parser.add_argument("--algo", required=True)
     parser.add_argument("--env", required=True)
     parser.add_argument("--preset", required=True)
@@ -80,9 +81,9 @@ def run(argv: Sequence[str]) -> int:
         print(f"md-bench: {out} is held by {found.describe() if found else 'another process'}; not started",
               file=sys.stderr)
         return EXIT_BUSY
-    visible = {k: os.environ.get(k) for k in ("CUDA_VISIBLE_DEVICES", "MUJOCO_EGL_DEVICE_ID", "OMP_NUM_THREADS")}
-    print(f"md-bench worker pid {os.getpid()}: {' '.join(f'{k}={v}' for k, v in visible.items() if v is not None)}",
-          flush=True)
+    shown = ("CUDA_VISIBLE_DEVICES", "MUJOCO_EGL_DEVICE_ID", "OMP_NUM_THREADS")
+    env = " ".join(f"{k}={os.environ[k]}" for k in shown if k in os.environ)
+    print(f"md-bench worker pid {os.getpid()}: {env}", flush=True)
     try:
         result = train(cfg, out)
     except RunFailed as error:
@@ -99,7 +100,8 @@ def run(argv: Sequence[str]) -> int:
         lock.release()
     last = "-" if result.last_eval is None else f"{result.last_eval:.1f}"
     note = f" ({result.message})" if result.message else ""
-    print(f"{result.status}: {result.path} at {result.env_steps} env steps, last eval return {last}{note}", flush=True)
+    print(f"{result.status}: {result.path} at {result.env_steps} env steps, last eval return {last}{note}",
+          flush=True)
     return EXIT_DONE if result.status == "done" else EXIT_STOPPED
 
 

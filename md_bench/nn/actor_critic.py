@@ -211,7 +211,7 @@ class ActorCritic(nn.Module):
             states, actions = model.imagine(start, policy, self.cfg.horizon)
         feat = states.feat()
         with torch.no_grad():
-            cont = model.continuation(feat[1:], mode=self.cfg.imag_cont == "mode").float()
+            cont = model.continuation(feat[1:].detach(), mode=self.cfg.imag_cont == "mode").float()
             cont = torch.cat([start_cont.float()[None], cont], 0)
             weight = torch.cumprod(self.cfg.discount * cont, 0) / self.cfg.discount
         dist = self.actor.dist(torch.stack(raws)) if backprop else self.actor(feat.detach())

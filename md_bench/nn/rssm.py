@@ -11,7 +11,6 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from md_bench.nn.distributions import OneHotCategorical
@@ -105,8 +104,16 @@ class RSSM(nn.Module):
         self.gru_norm = LayerNorm(3 * d)
         self.img_out = Dense(d, hdim, cfg.norm, cfg.act)
         self.img_logits = output_linear(hdim, s * k)
-        # Posterior layer on [h, embed]; its weight is split so the embed part runs once per sequence.
-        self.obs_out = init_(nn.Linear(d + embed_dim, hdim, bias=cfg.norm == "none"))
+        # Posterior layer: one Linear on [h, embed] (initialised with that fan), stored as two Linears so
+        # the embed part runs once per sequence instead of once per step.
+        obs_out = init_(nn.Linear(d + embed_dim, hdim, bias=cfg.norm == "none"))
+        self.obs_deter = nn.Linear(d, hdim, bias=False)
+        self.obs_embed = nn.Linear(embed_dim, hdim, bias=cfg.norm == "none")
+        with torch.no_grad():
+            self.obs_deter.weight.copy_(obs_out.weight[:, :d])
+            self.obs_embed.weight.copy_(obs_out.weight[:, d:])
+            if obs_out.bias is not None:
+                self.obs_embed.bias.copy_(obs_out.bias)
         self.obs_norm = LayerNorm(hdim) if cfg.norm == "layer" else nn.Identity()
         self.obs_act = activation(cfg.act)
         self.obs_logits = output_linear(hdim, s * k)
@@ -147,12 +154,19 @@ class RSSM(nn.Module):
         update = torch.sigmoid(update + self.cfg.gru_update_bias)
         return update * cand + (1.0 - update) * deter.float()
 
-    def img_step(self, prev: LatentState, action: torch.Tensor) -> LatentState:
-        """Prior step: h_t = GRU(h_{t-1}, [z_{t-1}, a_{t-1}]), z_t ~ p(z_t | h_t)."""
+    def _deter_step(self, prev: LatentState, action: torch.Tensor) -> torch.Tensor:
+        """h_t = GRU(h_{t-1}, [z_{t-1}, a_{t-1}])."""
         x = torch.cat([prev.stoch.flatten(-2), self._scale_action(action).to(prev.stoch.dtype)], -1)
-        deter = self._gru(self.img_in(x), prev.deter)
+        return self._gru(self.img_in(x), prev.deter)
+
+    def _prior(self, deter: torch.Tensor) -> LatentState:
+        """z_t ~ p(z_t | h_t) for h_t of any leading shape."""
         dist = self._dist(self.img_logits(self.img_out(deter)))
         return LatentState(deter, dist.sample(), dist.logits)
+
+    def img_step(self, prev: LatentState, action: torch.Tensor) -> LatentState:
+        """Prior step: h_t = GRU(h_{t-1}, [z_{t-1}, a_{t-1}]), z_t ~ p(z_t | h_t)."""
+        return self._prior(self._deter_step(prev, action))
 
     def _reset(self, prev: LatentState, action: torch.Tensor, is_first: torch.Tensor,
                initial: LatentState) -> tuple[LatentState, torch.Tensor]:
@@ -163,21 +177,18 @@ class RSSM(nn.Module):
                            torch.where(first[..., None], initial.logits, prev.logits))
         return prev, torch.where(first, torch.zeros_like(action), action)
 
-    def _obs_from_proj(self, prior: LatentState, embed_proj: torch.Tensor) -> LatentState:
-        d = self.deter_dim
-        x = F.linear(prior.deter, self.obs_out.weight[:, :d]) + embed_proj
+    def _posterior(self, deter: torch.Tensor, embed_proj: torch.Tensor) -> LatentState:
+        """z_t ~ q(z_t | h_t, e_t), with the embed half of the layer already applied."""
+        x = self.obs_deter(deter) + embed_proj
         dist = self._dist(self.obs_logits(self.obs_act(self.obs_norm(x))))
-        return LatentState(prior.deter, dist.sample(), dist.logits)
-
-    def _embed_proj(self, embed: torch.Tensor) -> torch.Tensor:
-        return F.linear(embed, self.obs_out.weight[:, self.deter_dim:], self.obs_out.bias)
+        return LatentState(deter, dist.sample(), dist.logits)
 
     def obs_step(self, prev: LatentState, prev_action: torch.Tensor, embed: torch.Tensor,
                  is_first: torch.Tensor) -> tuple[LatentState, LatentState]:
         """(posterior, prior) at one step for a batch [N]; resets to the initial state where ``is_first``."""
         prev, prev_action = self._reset(prev, prev_action, is_first, self.initial(embed.shape[0]))
-        prior = self.img_step(prev, prev_action)
-        return self._obs_from_proj(prior, self._embed_proj(embed)), prior
+        deter = self._deter_step(prev, prev_action)
+        return self._posterior(deter, self.obs_embed(embed)), self._prior(deter)
 
     # --- sequences --------------------------------------------------------------------------------------
 
@@ -191,15 +202,15 @@ class RSSM(nn.Module):
         batch, length = embed.shape[:2]
         initial = self.initial(batch)
         state = initial if state is None else state
-        embed_proj = self._embed_proj(embed)
-        posts, priors = [], []
+        embed_proj = self.obs_embed(embed)
+        posts = []
         for t in range(length):
             state, action = self._reset(state, prev_action[:, t], is_first[:, t], initial)
-            prior = self.img_step(state, action)
-            state = self._obs_from_proj(prior, embed_proj[:, t])
+            state = self._posterior(self._deter_step(state, action), embed_proj[:, t])
             posts.append(state)
-            priors.append(prior)
-        return LatentState.stack(posts, 1), LatentState.stack(priors, 1)
+        post = LatentState.stack(posts, 1)
+        # The prior's z_t never feeds the recurrence, so its layers run once over all [B, T] steps.
+        return post, self._prior(post.deter)
 
     def imagine(self, start: LatentState, policy: Policy, horizon: int) -> tuple[LatentState, torch.Tensor]:
         """Roll the prior forward ``horizon`` steps from ``start`` [N] with a_t = policy(s_t).

@@ -91,6 +91,8 @@ class ExperimentConfig:
             if not ok:
                 raise UserError(message)
         _check_obs(self.env)
+        if hasattr(self.agent, "validate"):
+            self.agent.validate()
         device = self.run.device
         if not (device in ("auto", "cpu", "cuda") or device.startswith("cuda:")):
             raise UserError(f"unknown device {device!r}; allowed: auto, cpu, cuda, cuda:N")

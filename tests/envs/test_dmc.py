@@ -62,6 +62,7 @@ def test_task_names_resolve_to_shimmy_ids_and_cameras():
         ({"task": "walker_walk", "obs_type": "rgb"}, UnknownEnvError, "allowed: pixels, proprio"),
         ({"task": "walker_walk", "render_mode": "human"}, UnknownEnvError, "allowed: None, rgb_array"),
         ({"task": "walker_walk", "action_repeat": 0}, ValueError, "action_repeat must be a positive integer"),
+        ({"task": "cartpole_balance", "camera": 2}, ValueError, "camera must be in -1..1"),
     ],
 )
 def test_user_mistakes_raise_one_line_errors(kwargs, error, text):
@@ -228,12 +229,31 @@ def test_docs_table_matches_the_envs():
     assert markdown_table() in (REPO / "docs" / "dmc.md").read_text()
 
 
-def test_import_stays_light():
+def _python(code: str, timeout: float = 60) -> str:
+    """Run code in a fresh interpreter (no modules or GL contexts of this test session) and return stdout."""
     envs_dir = str(Path(md_envs.__file__).resolve().parents[1])
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([envs_dir, os.environ.get("PYTHONPATH", "")])}
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True, timeout=timeout
+    )
+    return out.stdout.strip()
+
+
+def test_import_stays_light():
     code = (
         "import sys, md_envs, md_envs.dmc, md_envs.wrappers; "
         "print(sorted({'dm_control', 'shimmy', 'mujoco', 'torch'} & set(sys.modules)))"
     )
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "[]"
+    assert _python(code) == "[]"
+
+
+def test_pixel_envs_run_in_forked_vector_workers():
+    # AsyncVectorEnv builds one env in the parent to read its spaces; had that opened a GL context, the
+    # forked workers would hang at their first frame.
+    code = (
+        "import functools, gymnasium as gym; from md_envs.dmc import make_dmc; "
+        "fns = [functools.partial(make_dmc, 'cartpole_balance', seed=i) for i in range(2)]; "
+        "venv = gym.vector.AsyncVectorEnv(fns, context='fork'); obs, _ = venv.reset(); "
+        "obs, *_ = venv.step(venv.action_space.sample()); venv.close(); print(obs.shape, obs.dtype)"
+    )
+    assert _python(code) == "(2, 64, 64, 3) uint8"

@@ -2,7 +2,8 @@
 
 Sweeps run each run in a fresh process; naming this module in ``MD_BENCH_PLUGINS`` makes the probe
 algorithms known there. ``PROBE_UPDATE_SLEEP`` (seconds) slows every update, so a test can interrupt a
-run part-way through at a predictable point.
+run part-way through at a predictable point; ``PROBE_RAISE_AT_UPDATE`` makes that update raise an
+ordinary exception (a crash that is not a non-finite loss).
 """
 
 import os
@@ -20,6 +21,8 @@ class SlowProbeAgent(ProbeAgent):
         delay = float(os.environ.get("PROBE_UPDATE_SLEEP", "0"))
         if delay:
             time.sleep(delay)
+        if int(self.updates) + 1 == int(os.environ.get("PROBE_RAISE_AT_UPDATE", "-1")):
+            raise RuntimeError("probe exploded")
         return super().update(batch)
 
 

@@ -133,3 +133,10 @@ def test_bins_are_the_v3_grids_and_exactly_symmetric():
     torch.testing.assert_close(bins, torch.linspace(-20, 20, 255))
     assert torch.equal(bins, -bins.flip(0))
     torch.testing.assert_close(symexp_bins(255), symexp(torch.linspace(-20, 20, 255)))
+
+
+def test_categorical_never_samples_a_zero_probability_class():
+    torch.manual_seed(0)
+    probs = torch.tensor([0.0, 0.5, 0.0, 0.5]).expand(5000, 4)
+    counts = OneHotCategorical(torch.log(probs)).sample().sum(0)
+    assert counts[0] == 0 and counts[2] == 0 and abs(float(counts[1]) - 2500) < 200

@@ -1,6 +1,7 @@
 import pytest
 import torch
 
+from md_bench.nn.distributions import OneHotCategorical
 from md_bench.nn.rssm import RSSM, KLConfig, LatentState, RSSMConfig, kl_loss
 
 CFG = RSSMConfig(deter=16, hidden=16, stoch=4, classes=5)
@@ -33,7 +34,9 @@ def test_obs_step_resets_where_is_first():
     assert not torch.allclose(post_a.deter[2], post_b.deter[2])
 
 
-def test_observe_equals_a_loop_of_obs_steps():
+def test_observe_equals_a_loop_of_obs_steps(monkeypatch):
+    # observe draws all priors after the loop: compare with deterministic "samples".
+    monkeypatch.setattr(OneHotCategorical, "sample", lambda self: self.mode)
     rssm = make()
     batch, length = 2, 5
     embed, prev_action = torch.randn(batch, length, 7), torch.randn(batch, length, 3)

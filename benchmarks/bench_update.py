@@ -1,0 +1,154 @@
+"""Seconds per DreamerV3 training update on CPU, and the figures of docs/backbone.md.
+
+    python benchmarks/bench_update.py                                   # small and paper, fp32 and bf16
+    python benchmarks/bench_update.py --presets small --precision fp32 --updates 5
+    python benchmarks/bench_update.py --threads 2 --batch 16 --length 64
+
+One update = world-model step on a random replay batch (64x64x3 uint8 images, 6-dim continuous actions)
++ 15-step imagination from all B x T posterior states + actor and critic steps. Each (preset, precision)
+runs in its own process (so the RSS high-water mark is its own): build, ``--warmup`` updates, one update
+under ``torch.utils.flop_counter.FlopCounterMode`` (FLOPs of matmuls and convolutions, forward and
+backward), then ``--updates`` timed updates (median reported). Every run uses the same seed and batch, so
+the losses after the same number of updates compare fp32 with bf16.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from typing import Any
+
+LOSSES = ("loss/world_model", "loss/image", "loss/reward", "loss/cont", "kl/dyn", "loss/actor", "loss/critic",
+          "actor/entropy", "return/scale")
+
+
+def _matmul_gflops(dtype_name: str, size: int = 2048, reps: int = 5) -> float:
+    import torch
+
+    dtype = getattr(torch, {"fp32": "float32", "bf16": "bfloat16"}[dtype_name])
+    a, b = torch.randn(size, size, dtype=dtype), torch.randn(size, size, dtype=dtype)
+    a @ b
+    best = float("inf")
+    for _ in range(reps):
+        start = time.perf_counter()
+        a @ b
+        best = min(best, time.perf_counter() - start)
+    return 2 * size**3 / best / 1e9
+
+
+def _random_batch(batch: int, length: int, seed: int) -> dict[str, Any]:
+    import torch
+
+    g = torch.Generator().manual_seed(seed)
+    is_first = torch.zeros(batch, length, dtype=torch.bool)
+    is_first[:, 0] = True
+    return {"obs": torch.randint(0, 256, (batch, length, 64, 64, 3), generator=g, dtype=torch.uint8),
+            "action": torch.rand(batch, length, 6, generator=g) * 2 - 1,
+            "reward": torch.randn(batch, length, generator=g), "is_first": is_first,
+            "is_last": torch.zeros(batch, length, dtype=torch.bool),
+            "is_terminal": torch.zeros(batch, length, dtype=torch.bool)}
+
+
+def worker(preset: str, precision: str, updates: int, warmup: int, threads: int, batch: int, length: int,
+           seed: int) -> dict[str, Any]:
+    """Figures of one (preset, precision) in this process."""
+    import gymnasium as gym
+    import numpy as np
+    import torch
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from md_bench.agents.dreamerv3 import DreamerV3, DreamerV3Config
+
+    torch.set_num_threads(threads)
+    cfg = DreamerV3Config.preset(preset)
+    cfg.precision = precision
+    torch.manual_seed(seed)
+    obs_space = gym.spaces.Box(0, 255, (64, 64, 3), np.uint8)
+    agent = DreamerV3(cfg, obs_space, gym.spaces.Box(-1, 1, (6,), np.float32), torch.device("cpu"))
+    data = _random_batch(batch, length, seed)
+    parts = {"world_model": agent.wm, "actor": agent.ac.actor, "critic": agent.ac.critics}
+    params = {name: sum(p.numel() for p in module.parameters()) for name, module in parts.items()}
+    first = time.perf_counter()
+    for _ in range(warmup):
+        agent.update(data)
+    first = (time.perf_counter() - first) / max(warmup, 1)
+    counter = FlopCounterMode(display=False)
+    with counter:
+        agent.update(data)
+    times, metrics = [], {}
+    for _ in range(updates):
+        start = time.perf_counter()
+        metrics = agent.update(data)
+        times.append(time.perf_counter() - start)
+    peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
+    return {"preset": preset, "precision": precision, "threads": threads, "seconds": statistics.median(times),
+            "times": times, "warmup_seconds": first, "flops": counter.get_total_flops(), "params": params,
+            "peak_rss_gb": peak_kb / 2**20, "losses": {k: float(metrics[k]) for k in LOSSES if k in metrics},
+            "updates_done": warmup + 1 + updates}
+
+
+def _run_worker(args: argparse.Namespace, preset: str, precision: str) -> dict[str, Any]:
+    spec = json.dumps({"preset": preset, "precision": precision, "updates": args.updates,
+                       "warmup": args.warmup, "threads": args.threads, "batch": args.batch,
+                       "length": args.length, "seed": args.seed})
+    cmd = [sys.executable, "-m", __spec__.name] if __spec__ is not None else [sys.executable, __file__]
+    out = subprocess.run(cmd + ["--worker", spec], check=True, capture_output=True, text=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--presets", default="small,paper", help="comma-separated: tiny, small, paper")
+    parser.add_argument("--precision", default="fp32,bf16", help="comma-separated: fp32, bf16")
+    parser.add_argument("--updates", type=int, default=3, help="timed updates per run (median reported)")
+    parser.add_argument("--warmup", type=int, default=1, help="untimed updates before the FLOP count")
+    parser.add_argument("--threads", type=int, default=2, help="torch.set_num_threads")
+    parser.add_argument("--batch", type=int, default=16)
+    parser.add_argument("--length", type=int, default=64)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--worker", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.worker:
+        print(json.dumps(worker(**json.loads(args.worker))))
+        return
+    import torch
+
+    torch.set_num_threads(args.threads)
+    precisions = args.precision.split(",")
+    peak = {p: _matmul_gflops(p) for p in precisions}
+    print(f"torch {torch.__version__}, {args.threads} threads, batch {args.batch} x {args.length}, "
+          f"{args.warmup} warm-up + 1 counted + {args.updates} timed updates")
+    print("matmul 2048^3: " + ", ".join(f"{p} {g:.0f} GFLOP/s" for p, g in peak.items()))
+    header = (f"{'preset':7} {'prec':5} {'s/update':>9} {'min':>7} {'max':>7} {'params M':>9} {'TFLOP':>7} "
+              f"{'GFLOP/s':>8} {'% fp32 mm':>9} {'peak GB':>8}")
+    print(header)
+    results: dict[tuple[str, str], dict[str, Any]] = {}
+    for preset in args.presets.split(","):
+        for precision in precisions:
+            r = _run_worker(args, preset, precision)
+            results[preset, precision] = r
+            gflops = r["flops"] / r["seconds"] / 1e9
+            share = 100 * gflops / peak.get("fp32", _matmul_gflops("fp32"))
+            print(f"{preset:7} {precision:5} {r['seconds']:9.2f} {min(r['times']):7.2f} "
+                  f"{max(r['times']):7.2f} {sum(r['params'].values()) / 1e6:9.2f} {r['flops'] / 1e12:7.3f} "
+                  f"{gflops:8.0f} {share:9.0f} {r['peak_rss_gb']:8.2f}", flush=True)
+    for preset in args.presets.split(","):
+        r = results[preset, precisions[0]]
+        print(f"\n{preset}: params " + ", ".join(f"{k} {v / 1e6:.2f} M" for k, v in r["params"].items()))
+        if ("fp32" in precisions) and ("bf16" in precisions):
+            a, b = results[preset, "fp32"], results[preset, "bf16"]
+            print(f"{preset}: bf16 speed-up {a['seconds'] / b['seconds']:.2f}x; "
+                  f"metrics after {a['updates_done']} identical updates (fp32 | bf16 | rel. diff):")
+            for key in a["losses"]:
+                x, y = a["losses"][key], b["losses"][key]
+                rel = abs(x - y) / max(abs(x), 1e-8)
+                print(f"  {key:18} {x:12.5g} | {y:12.5g} | {rel:8.2%}")
+
+
+if __name__ == "__main__":
+    main()

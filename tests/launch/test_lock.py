@@ -1,0 +1,84 @@
+"""The run lock: exclusive, visible to status, and never held by a dead process."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+from md_bench.launch.lock import LOCK_INFO, RunLock, RunLocked, holder
+
+
+def test_one_holder_at_a_time_and_status_sees_it(tmp_path):
+    first, second = RunLock(tmp_path / "run", patience_s=0), RunLock(tmp_path / "run", patience_s=0)
+    assert holder(tmp_path / "run") is None
+    assert first.acquire()
+    assert not second.acquire(), "a second open of the lock file must not get it (flock is per open file)"
+    found = holder(tmp_path / "run")
+    assert (found.host, found.pid) == (socket.gethostname(), os.getpid())
+    with pytest.raises(RunLocked, match=f"is being trained by {socket.gethostname()}:{os.getpid()}"):
+        with second:
+            pass
+    first.release()
+    assert holder(tmp_path / "run") is None
+    assert json.loads((tmp_path / "run" / LOCK_INFO).read_text())["released"] is True
+    with second:
+        assert holder(tmp_path / "run") is not None
+    assert holder(tmp_path / "run") is None
+
+
+def test_heartbeat_refreshes_the_info(tmp_path):
+    lock = RunLock(tmp_path / "run", heartbeat_s=0.05)
+    assert lock.acquire()
+    first = json.loads((tmp_path / "run" / LOCK_INFO).read_text())["heartbeat"]
+    time.sleep(0.3)
+    later = json.loads((tmp_path / "run" / LOCK_INFO).read_text())["heartbeat"]
+    lock.release()
+    assert later > first
+
+
+def test_a_process_killed_with_sigkill_holds_nothing(tmp_path):
+    code = ("import sys, time; from md_bench.launch.lock import RunLock; "
+            "assert RunLock(sys.argv[1]).acquire(); print('held', flush=True); time.sleep(60)")
+    proc = subprocess.Popen([sys.executable, "-c", code, str(tmp_path / "run")], stdout=subprocess.PIPE,
+                            text=True)
+    try:
+        assert proc.stdout.readline().strip() == "held"
+        assert holder(tmp_path / "run").pid == proc.pid
+        assert not RunLock(tmp_path / "run", patience_s=0).acquire()
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    assert holder(tmp_path / "run") is None, "the kernel drops a dead holder's flock"
+    lock = RunLock(tmp_path / "run", patience_s=0)
+    assert lock.acquire()
+    lock.release()
+
+
+def _claim(run_dir, host, age_s, released=False):
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "lock").touch()
+    now = time.time()
+    info = {"host": host, "pid": 4321, "since": now - age_s, "heartbeat": now - age_s, "released": released,
+            "token": "x"}
+    (run_dir / LOCK_INFO).write_text(json.dumps(info))
+
+
+def test_a_fresh_claim_from_another_host_counts_when_flock_cannot_see_it(tmp_path):
+    """The NFS fallback: flock succeeds here, but another host's heartbeat is younger than stale_s."""
+    _claim(tmp_path / "run", "other-node", age_s=10)
+    assert holder(tmp_path / "run", stale_s=300).describe() == "other-node:4321"
+    assert not RunLock(tmp_path / "run", stale_s=300, patience_s=0).acquire()
+    _claim(tmp_path / "run", "other-node", age_s=400)
+    assert holder(tmp_path / "run", stale_s=300) is None, "a holder that stopped beating is dead"
+    _claim(tmp_path / "run", "other-node", age_s=10, released=True)
+    assert holder(tmp_path / "run", stale_s=300) is None
+    _claim(tmp_path / "run", socket.gethostname(), age_s=10)
+    assert holder(tmp_path / "run") is None, "on this host flock alone decides"
+    lock = RunLock(tmp_path / "run", patience_s=0)
+    assert lock.acquire()
+    lock.release()
