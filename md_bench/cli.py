@@ -29,17 +29,27 @@ def _cmd_envs(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from md_bench.training import RunFailed, train
+    from md_bench.launch import commands as launch
+    from md_bench.launch.lock import RunLock
+    from md_bench.launch.plugins import load_plugins
+    from md_bench.training import RunFailed, default_run_dir, train
     from md_bench.training.config import resolve_config
 
-    flags = {"run.steps": args.steps, "run.seed": args.seed, "run.device": args.device, "env.obs": args.obs}
+    load_plugins()
+    flags = {"run.steps": args.steps, "run.device": args.device, "env.obs": args.obs}
     overrides = [f"{k}={v}" for k, v in flags.items() if v is not None] + list(args.set or [])
+    if launch.is_sweep(args):
+        return launch.run_sweep(args, overrides)
+    if args.seed is not None:
+        overrides.append(f"run.seed={args.seed}")
     cfg = resolve_config(args.algo, args.preset, args.env, overrides)
     if args.dry_run:
         print(json.dumps(cfg.to_dict(), indent=2))
         return 0
+    out = Path(args.out) if args.out else default_run_dir(cfg)
     try:
-        result = train(cfg, Path(args.out) if args.out else None)
+        with RunLock(out):
+            result = train(cfg, out)
     except RunFailed as error:
         print(f"md-bench: run failed: {error}", file=sys.stderr)
         return 1
@@ -57,7 +67,7 @@ class _OneLineParser(argparse.ArgumentParser):
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = _OneLineParser(prog="md-bench", description=__doc__.splitlines()[0])
+    parser = _OneLineParser(prog="md-bench", description="md-bench: Mind Dreamer and its baselines on one RSSM backbone.")
     parser.add_argument("--version", action="version", version=f"md-bench {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -79,12 +89,12 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--dry-run", action="store_true", help="print the resolved config and exit")
     run.set_defaults(func=_cmd_run)
 
-    try:
-        from md_bench.analysis import commands as analysis_commands
-    except ImportError:
-        analysis_commands = None
-    if analysis_commands is not None:
-        analysis_commands.register(sub)
+    from md_bench.analysis import commands as analysis_commands
+    from md_bench.launch import commands as launch_commands
+
+    launch_commands.add_sweep_arguments(run)
+    launch_commands.register(sub)
+    analysis_commands.register(sub)
     return parser
 
 

@@ -16,6 +16,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -116,12 +117,19 @@ def job_env(cpus: int, cpu_only: bool, base: dict[str, str] | None = None) -> di
     return env
 
 
-def _die_with_parent(parent: int) -> None:
-    """``preexec_fn``: SIGTERM the child when the process that started it dies (Linux only)."""
+def _prctl() -> Callable[..., int] | None:
+    """The C library's ``prctl``, found in the parent: a forked child of a threaded process cannot dlopen."""
+    if not sys.platform.startswith("linux"):
+        return None
     try:
-        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+        return ctypes.CDLL(None, use_errno=True).prctl
     except (OSError, AttributeError):
-        return
+        return None
+
+
+def _die_with_parent(prctl: Callable[..., int], parent: int) -> None:
+    """``preexec_fn``: the child gets SIGTERM when the process that started it dies (``PR_SET_PDEATHSIG``)."""
+    prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM))
     if os.getppid() != parent:  # the parent died before prctl took effect
         os.kill(os.getpid(), signal.SIGTERM)
 
@@ -143,8 +151,8 @@ class ChildRun:
     def start(self) -> ChildRun:
         """Start the worker in a session of its own (Ctrl-C in a terminal reaches only the sweep)."""
         self.spec.out.mkdir(parents=True, exist_ok=True)
-        linux = sys.platform.startswith("linux")
-        preexec = functools.partial(_die_with_parent, os.getpid()) if linux else None
+        prctl = _prctl()
+        preexec = None if prctl is None else functools.partial(_die_with_parent, prctl, os.getpid())
         command = worker_command(self.spec)
         with open(self.spec.out / LAUNCH_LOG, "ab") as log:
             log.write(f"=== {time.strftime('%Y-%m-%d %H:%M:%S')} {' '.join(command)}\n".encode())

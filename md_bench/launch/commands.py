@@ -40,28 +40,32 @@ def add_sweep_arguments(run_parser: argparse.ArgumentParser) -> None:
         "sweeps", "many runs at once: --suite, --tasks, --seeds, or comma lists in --algo/--env; "
         "each run goes to <results>/<suite>/<algo>/<task>/seed_<k>")
     add = sweep.add_argument
-    add("--suite", help="every task of a suite (dmc20, three-ring); --tasks picks some of them")
-    add("--tasks", help="comma list of tasks, e.g. walker_walk,cheetah_run")
-    add("--seeds", help="a count (5 = seeds 0..4) or a comma list (0,3,4)")
-    add("--results", default=DEFAULT_RESULTS, help=f"root of the run directories (default {DEFAULT_RESULTS})")
+    add("--suite", metavar="NAME", help="every task of a suite (dmc20, three-ring); --tasks picks some")
+    add("--tasks", metavar="A,B", help="comma list of tasks, e.g. walker_walk,cheetah_run")
+    add("--seeds", metavar="N|A,B", help="a count (5 = seeds 0..4) or a comma list (0,3,4)")
+    add("--results", metavar="DIR", default=DEFAULT_RESULTS,
+        help=f"root of the run directories (default {DEFAULT_RESULTS})")
     add("--launcher", choices=("local", "slurm", "ray"), default="local",
         help="local processes (default), a Slurm job array via submitit, or Ray tasks")
     add("--retry-failed", action="store_true", help="rerun runs whose run.json says failed")
-    add("--jobs", type=int, help="local: runs at a time (default: one per GPU slot, or per core)")
-    add("--gpus-per-run", type=float,
+    add("--jobs", type=int, metavar="N", help="local: runs at a time (default: one per GPU slot or core)")
+    add("--gpus-per-run", type=float, metavar="G",
         help="GPUs per run: 1 (default when GPUs are visible), 0.5 packs two runs per GPU, 0 = CPU only")
-    add("--cpus-per-run", type=int, help="CPU cores per run (default: local an equal share, Slurm 4, Ray 1)")
+    add("--cpus-per-run", type=int, metavar="N",
+        help="CPU cores per run (default: local an equal share, Slurm 4, Ray 1)")
 
     slurm = run_parser.add_argument_group("Slurm (--launcher slurm; pip install 'md-bench[slurm]')")
     add = slurm.add_argument
-    add("--partition", help="Slurm partition")
-    add("--time", type=float, default=24 * 60,
+    add("--partition", metavar="NAME", help="Slurm partition")
+    add("--time", type=float, metavar="MIN", default=24 * 60,
         help="time limit per array task in minutes (default 1440); a longer run is requeued and resumes")
-    add("--slurm-array-parallelism", type=int, default=64, help="array tasks at once (default 64)")
-    add("--mem-gb", type=float, help="memory per array task in GB")
-    add("--slurm-signal-delay", type=int, default=120,
+    add("--slurm-array-parallelism", type=int, metavar="N", default=64,
+        help="array tasks at once (default 64)")
+    add("--mem-gb", type=float, metavar="GB", help="memory per array task in GB")
+    add("--slurm-signal-delay", type=int, metavar="S", default=120,
         help="seconds between Slurm's warning signal and the time limit (default 120)")
-    add("--slurm-max-requeues", type=int, default=30, help="requeues after timeouts per run (default 30)")
+    add("--slurm-max-requeues", type=int, metavar="N", default=30,
+        help="requeues after timeouts per run (default 30)")
     add("--slurm-extra", nargs="+", action="extend", metavar="KEY=VALUE",
         help="more sbatch options, e.g. account=abc qos=high constraint=a100")
     add("--slurm-setup", nargs="+", action="extend", metavar="LINE",
@@ -72,8 +76,10 @@ def add_sweep_arguments(run_parser: argparse.ArgumentParser) -> None:
 
     ray = run_parser.add_argument_group("Ray (--launcher ray; pip install 'md-bench[ray]')")
     add = ray.add_argument
-    add("--address", help="an existing Ray cluster (auto, ray://host:10001); default: a local instance")
-    add("--max-retries", type=int, default=3, help="retries of a task whose worker died (default 3)")
+    add("--address", metavar="ADDR",
+        help="an existing Ray cluster (auto, ray://host:10001); default: a local instance")
+    add("--max-retries", type=int, metavar="N", default=3,
+        help="retries of a task whose worker died (default 3)")
 
 
 def is_sweep(args: argparse.Namespace) -> bool:

@@ -11,7 +11,6 @@ not finished.
 from __future__ import annotations
 
 import os
-import signal
 import time
 from collections import deque
 from collections.abc import Callable
@@ -20,6 +19,7 @@ from typing import Any
 
 from md_bench.errors import UserError
 from md_bench.launch.child import ChildRun, Outcome
+from md_bench.launch.interrupts import Interrupts
 from md_bench.launch.lock import holder
 from md_bench.launch.plan import PlannedRun, RunSpec, classify
 
@@ -127,29 +127,6 @@ def child_env(slot: Slot, base: dict[str, str] | None = None) -> dict[str, str]:
     return env
 
 
-class _Interrupts:
-    """Counts Ctrl-C / SIGTERM while the sweep runs (signal handlers only set a counter)."""
-
-    def __init__(self) -> None:
-        self.count = 0
-        self._previous: dict[int, Any] = {}
-
-    def __enter__(self) -> _Interrupts:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            try:
-                self._previous[sig] = signal.signal(sig, self._handle)
-            except ValueError:  # not the main thread
-                pass
-        return self
-
-    def _handle(self, signum: int, frame: Any) -> None:
-        self.count += 1
-
-    def __exit__(self, *exc: Any) -> None:
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
-
-
 class _Tally:
     def __init__(self, planned: list[PlannedRun], say: Callable[[str], Any]):
         self.total = len(planned)
@@ -186,7 +163,7 @@ def run_local(planned: list[PlannedRun], slots: list[Slot], retry_failed: bool =
     free = list(slots)
     active: dict[int, ChildRun] = {}
     last_recheck = time.monotonic()
-    with _Interrupts() as interrupts:
+    with Interrupts() as interrupts:
         handled = 0
         while active or (not interrupts.count and (queue or waiting)):
             if interrupts.count > handled:
@@ -226,9 +203,9 @@ def run_local(planned: list[PlannedRun], slots: list[Slot], retry_failed: bool =
                     again = classify(spec, retry_failed)
                     if again.to_launch:
                         queue.appendleft(spec)
-                    else:
-                        tally.record(Outcome(spec.key, again.state, None, again.env_steps, spec.budget,
-                                             message="finished by another process" if again.state == "done"
-                                             else (again.error or "")), len(active))
+                        continue
+                    why = "finished by another process" if again.state == "done" else again.error or ""
+                    outcome = Outcome(spec.key, again.state, None, again.env_steps, spec.budget, message=why)
+                    tally.record(outcome, len(active))
             time.sleep(poll_s)
     return tally.final, bool(interrupts.count)

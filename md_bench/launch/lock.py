@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from md_bench.errors import UserError
 from md_bench.training.run_dir import atomic_write_text
 
 __all__ = ["LOCK_FILE", "LOCK_INFO", "Holder", "RunLock", "RunLocked", "holder"]
@@ -101,8 +102,8 @@ def holder(run_dir: Path, stale_s: float = STALE_S) -> Holder | None:
     return _remote_claim(_read_info(run_dir), stale_s, time.time())
 
 
-class RunLocked(Exception):
-    """The run is held by another live process."""
+class RunLocked(UserError):
+    """The run is held by another live process (a user error: the CLI prints it on one line)."""
 
 
 class RunLock:
@@ -191,7 +192,7 @@ class RunLock:
         if not self.held and not self.acquire():
             found = holder(self.run_dir, self.stale_s)
             who = found.describe() if found else "another process"
-            raise RunLocked(f"{self.run_dir} is being trained by {who}")
+            raise RunLocked(f"{self.run_dir} is being trained by {who}; wait for it, or use another --out")
         return self
 
     def __exit__(self, *exc: Any) -> None:

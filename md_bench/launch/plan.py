@@ -15,12 +15,10 @@ from pathlib import Path
 from typing import Any
 
 import md_envs
-from md_bench.config import diff, flatten
 from md_bench.errors import UserError
 from md_bench.launch.lock import Holder, holder
 from md_bench.training.config import ExperimentConfig, resolve_config
-from md_bench.training.loop import RESUMABLE_KEYS, default_run_dir
-from md_bench.training.run_dir import RunDir, atomic_write_text
+from md_bench.training.run_dir import RunDir, atomic_write_text, check_same_config, default_run_dir
 
 __all__ = [
     "MANIFEST_DIR",
@@ -176,13 +174,7 @@ def checkpoint_steps(run_dir: Path) -> int:
 
 
 def _check_same_config(spec: RunSpec, meta: dict[str, Any]) -> None:
-    saved, asked = flatten(meta.get("config", {})), flatten(spec.config().to_dict())
-    changed = [d for d in diff(saved, asked) if d[0] not in RESUMABLE_KEYS]
-    if changed:
-        key, old, new = changed[0]
-        more = f" and {len(changed) - 1} more" if len(changed) > 1 else ""
-        raise UserError(f"{spec.out} belongs to a different config ({key}: {old!r} there, {new!r} "
-                        f"asked{more}); use the same settings to resume the sweep, or another --results")
+    check_same_config(spec.out, meta.get("config", {}), spec.config(), remedy="another --results")
 
 
 def classify(spec: RunSpec, retry_failed: bool = False) -> PlannedRun:

@@ -9,14 +9,17 @@ A task whose worker was stopped by a signal (a node draining, a spot instance re
 from __future__ import annotations
 
 import os
+import signal
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 from md_bench.errors import UserError
 from md_bench.launch.child import ChildRun, Outcome, job_env
+from md_bench.launch.interrupts import Interrupts
 from md_bench.launch.optional import require
-from md_bench.launch.plan import RunSpec
+from md_bench.launch.plan import RunSpec, checkpoint_steps
 from md_bench.launch.plugins import PLUGINS_ENV
 
 __all__ = ["RayOptions", "RunInterrupted", "run_ray"]
@@ -40,6 +43,10 @@ class RunInterrupted(Exception):
 
 def _run_task(spec: RunSpec, cpus: float, cpu_only: bool, grace_s: float) -> Outcome:
     """The body of one Ray task."""
+    if threading.current_thread() is threading.main_thread():
+        # ray.cancel interrupts the task like a SIGINT, which does nothing where SIGINT is ignored
+        # (a worker of a sweep started in the background): make it raise KeyboardInterrupt here.
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     child = ChildRun(spec, job_env(int(cpus), cpu_only)).start()
     try:
         outcome = child.wait()
@@ -50,6 +57,20 @@ def _run_task(spec: RunSpec, cpus: float, cpu_only: bool, grace_s: float) -> Out
     if outcome.state in ("stopped", "crashed"):
         raise RunInterrupted(outcome.describe())
     return outcome
+
+
+def _result(ray: Any, ref: Any, spec: RunSpec, interrupted: bool) -> Outcome:
+    """A finished task's outcome; a task that raised (retries spent, cancelled, died) becomes one too."""
+    try:
+        return ray.get(ref)
+    except Exception as error:  # ray wraps the task's exception, or reports the task lost or cancelled
+        steps = checkpoint_steps(spec.out)
+        if interrupted:
+            return Outcome(spec.key, "stopped", None, steps, spec.budget,
+                           message="cancelled; resumes from its checkpoint on the next sweep")
+        lines = str(error).strip().splitlines() or [type(error).__name__]
+        cause = next((ln for ln in reversed(lines) if "RunInterrupted" in ln), lines[-1])
+        return Outcome(spec.key, "crashed", None, steps, spec.budget, message=cause.strip())
 
 
 def _init(ray: Any, options: RayOptions) -> None:
@@ -79,28 +100,24 @@ def run_ray(specs: list[RunSpec], options: RayOptions, say: Callable[[str], Any]
             f"cluster has {ray.cluster_resources().get('CPU', 0):g} CPUs and {have_gpus:g} GPUs")
         pending = {task.remote(spec, options.cpus, gpus == 0, options.grace_s): spec for spec in specs}
         outcomes: dict[str, Outcome] = {}
-        interrupted = False
-        while pending:
-            try:
+        with Interrupts() as interrupts:
+            handled = 0
+            while pending:
+                if interrupts.count > handled:
+                    handled = interrupts.count
+                    force = handled > 1
+                    say(f"killing {len(pending)} tasks" if force else
+                        f"stopping: cancelling {len(pending)} tasks; their runs write a checkpoint "
+                        "(Ctrl-C again kills them)")
+                    for ref in pending:
+                        ray.cancel(ref, force=force)
                 ready, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
-            except KeyboardInterrupt:
-                interrupted = True
-                say(f"stopping: cancelling {len(pending)} tasks; their runs write a checkpoint")
-                for ref in pending:
-                    ray.cancel(ref)
-                continue
-            for ref in ready:
-                spec = pending.pop(ref)
-                try:
-                    outcome = ray.get(ref)
-                except Exception as error:  # retries exhausted, cancelled, or the task died
-                    lines = str(error).strip().splitlines() or [type(error).__name__]
-                    cause = next((ln for ln in reversed(lines) if "RunInterrupted" in ln), lines[-1])
-                    state = "stopped" if interrupted else "crashed"
-                    outcome = Outcome(spec.key, state, None, 0, spec.budget, message=cause.strip())
-                outcomes[spec.key] = outcome
-                done = sum(o.state == "done" for o in outcomes.values())
-                say(f"[{done}/{len(specs)} tasks done] {outcome.describe()}")
+                for ref in ready:
+                    spec = pending.pop(ref)
+                    outcomes[spec.key] = outcome = _result(ray, ref, spec, bool(interrupts.count))
+                    done = sum(o.state == "done" for o in outcomes.values())
+                    say(f"[{done}/{len(specs)} tasks done] {outcome.describe()}")
+        interrupted = bool(interrupts.count)
         return outcomes, interrupted
     finally:
         ray.shutdown()

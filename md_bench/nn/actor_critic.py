@@ -21,7 +21,7 @@ from md_bench.nn.heads import Head, HeadConfig
 from md_bench.nn.layers import MLP, output_linear
 from md_bench.nn.normalizers import PercentileNormalizer
 from md_bench.nn.optim import OptimConfig, Optimizer
-from md_bench.nn.precision import autocast
+from md_bench.nn.precision import autocast, to_compute_dtype
 from md_bench.nn.returns import lambda_return
 from md_bench.nn.rssm import LatentState, Policy
 
@@ -34,7 +34,7 @@ class Trajectory(NamedTuple):
     """An imagined rollout; time along dim 0 (H + 1 states), N rollouts."""
 
     state: LatentState  # [H + 1, N]; state[0] is the start
-    feat: torch.Tensor  # [H + 1, N, F] state.feat() (carries the dynamics gradient in backprop mode)
+    feat: torch.Tensor  # [H + 1, N, F] state.feat() in the compute dtype (backprop: carries the gradient)
     action: torch.Tensor  # [H + 1, N, A] a_t taken at state t (RSSM input format)
     cont: torch.Tensor  # [H + 1, N] continue flags; cont[0] comes from the data (1 - is_terminal)
     weight: torch.Tensor  # [H + 1, N] loss weights cumprod(discount * cont) / discount
@@ -209,7 +209,7 @@ class ActorCritic(nn.Module):
 
         with torch.set_grad_enabled(backprop and torch.is_grad_enabled()):
             states, actions = model.imagine(start, policy, self.cfg.horizon)
-        feat = states.feat()
+        feat = to_compute_dtype(states.feat())  # one cast for the critic, reward, continue and actor heads
         with torch.no_grad():
             cont = model.continuation(feat[1:].detach(), mode=self.cfg.imag_cont == "mode").float()
             cont = torch.cat([start_cont.float()[None], cont], 0)

@@ -71,14 +71,22 @@ def init_(module: nn.Module, dist: str = "trunc_normal", fan: str = "avg", scale
 
 
 class LayerNorm(nn.LayerNorm):
-    """LayerNorm over the last axis, always computed (and returned) in fp32, also under bf16 autocast."""
+    """LayerNorm over the last axis with fp32 statistics and fp32 parameters, also under bf16 autocast.
 
-    def __init__(self, dim: int, eps: float = 1e-3):
+    A bf16 input is normalised by the mixed-precision kernel (fp32 mean, variance and affine; the output
+    rounded to bf16, as the next matmul would round it anyway). ``fp32_output`` returns fp32 instead, for
+    values that feed fp32 arithmetic (the GRU gates). CUDA autocast runs layer norms in fp32 regardless.
+    """
+
+    def __init__(self, dim: int, eps: float = 1e-3, fp32_output: bool = False):
         super().__init__(dim, eps=eps)
+        self.fp32_output = fp32_output
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """Normalise the last axis in fp32."""
-        return F.layer_norm(x.float(), self.normalized_shape, self.weight, self.bias, self.eps)
+        """Normalise the last axis."""
+        if self.fp32_output:
+            x = x.float()
+        return F.layer_norm(x, self.normalized_shape, self.weight, self.bias, self.eps)
 
 
 class ChannelLayerNorm(LayerNorm):
@@ -88,7 +96,7 @@ class ChannelLayerNorm(LayerNorm):
     """
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """Normalise the channels of [N, C, H, W] in fp32."""
+        """Normalise the channels of [N, C, H, W] at each pixel."""
         return super().forward(x.permute(0, 2, 3, 1)).permute(0, 3, 1, 2)
 
 

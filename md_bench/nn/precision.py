@@ -10,7 +10,7 @@ import contextlib
 
 import torch
 
-__all__ = ["PRECISIONS", "autocast"]
+__all__ = ["PRECISIONS", "autocast", "to_compute_dtype"]
 
 PRECISIONS = ("fp32", "bf16")
 
@@ -22,3 +22,15 @@ def autocast(device: torch.device, precision: str) -> contextlib.AbstractContext
     if precision == "fp32":
         return contextlib.nullcontext()
     return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
+
+
+def to_compute_dtype(x: torch.Tensor) -> torch.Tensor:
+    """``x`` in the autocast dtype when autocast is on for its device, else unchanged.
+
+    Autocast casts a layer's fp32 input at every layer that reads it; a feature read by several heads is
+    cast once here instead (and its gradient summed once in the backward pass).
+    """
+    kind = x.device.type
+    if hasattr(torch, "get_autocast_dtype") and torch.is_autocast_enabled(kind):
+        return x.to(torch.get_autocast_dtype(kind))
+    return x

@@ -101,7 +101,7 @@ class RSSM(nn.Module):
         self.img_in = Dense(s * k + action_dim, hdim, cfg.norm, cfg.act)
         # GRU: one linear on [h, x] -> 3 * deter, LayerNorm, then reset/candidate/update (V3 App. B).
         self.gru = init_(nn.Linear(d + hdim, 3 * d, bias=False))
-        self.gru_norm = LayerNorm(3 * d)
+        self.gru_norm = LayerNorm(3 * d, fp32_output=True)  # the gates and h stay fp32 under bf16
         self.img_out = Dense(d, hdim, cfg.norm, cfg.act)
         self.img_logits = output_linear(hdim, s * k)
         # Posterior layer: one Linear on [h, embed] (initialised with that fan), stored as two Linears so

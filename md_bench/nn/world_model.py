@@ -19,6 +19,7 @@ from md_bench.nn.distributions import MSE, Distribution, Gaussian, SymlogMSE
 from md_bench.nn.encoders import CNNEncoder, EncoderConfig, MLPEncoder
 from md_bench.nn.heads import Head, HeadConfig
 from md_bench.nn.optim import OptimConfig
+from md_bench.nn.precision import to_compute_dtype
 from md_bench.nn.rssm import RSSM, KLConfig, LatentState, Policy, RSSMConfig, kl_loss
 
 __all__ = ["WorldModel", "WorldModelConfig", "WorldModelOutput"]
@@ -105,7 +106,10 @@ class WorldModel(nn.Module):
 
     def decode(self, state: LatentState) -> Distribution:
         """Distribution over the preprocessed observation (``pred()``: images in [-0.5, 0.5])."""
-        mean = self.decoder(state.feat())
+        return self._decode_feat(state.feat())
+
+    def _decode_feat(self, feat: torch.Tensor) -> Distribution:
+        mean = self.decoder(feat)
         ndims = len(self.obs_shape)
         kind = self.cfg.decoder.image_dist if self.is_image else self.cfg.decoder.vector_dist
         if kind == "mse":
@@ -134,9 +138,9 @@ class WorldModel(nn.Module):
         obs = batch["obs"]
         assert obs.shape[2:] == self.obs_shape, f"obs {tuple(obs.shape)} vs space {self.obs_shape}"
         post, prior, _ = self.observe(batch)
-        feat = post.feat()
+        feat = to_compute_dtype(post.feat())
         target = self.preprocess(obs) if self.is_image else obs.float()
-        rec = self.decode(post).loss(target)
+        rec = self._decode_feat(feat).loss(target)
         rew = self.reward(feat).loss(batch["reward"])
         dyn, rep = self.rssm.kl(post, prior)
         kl_total, dyn_loss, rep_loss = kl_loss(dyn, rep, self.cfg.kl)

@@ -1,7 +1,9 @@
-"""The training loop: replay, env stepping, schedules, run directories, checkpoints and resume."""
+"""The training loop: replay, env stepping, schedules, run directories, checkpoints and resume.
 
-from md_bench.training.config import EnvConfig, ExperimentConfig, ReplayConfig, RunConfig, make_config
-from md_bench.training.loop import RunFailed, RunResult, default_run_dir, resolve_device, train
+Names are imported lazily so that light modules (``run_dir``, ``config``) load without torch.
+"""
+
+from importlib import import_module
 
 __all__ = [
     "EnvConfig",
@@ -12,6 +14,17 @@ __all__ = [
     "RunResult",
     "default_run_dir",
     "make_config",
+    "resolve_config",
     "resolve_device",
     "train",
 ]
+
+_WHERE = {name: "config" for name in ("EnvConfig", "ExperimentConfig", "ReplayConfig", "RunConfig", "make_config",
+                                       "resolve_config")}
+_WHERE.update({name: "loop" for name in ("RunFailed", "RunResult", "default_run_dir", "resolve_device", "train")})
+
+
+def __getattr__(name: str):
+    if name not in _WHERE:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(import_module(f"md_bench.training.{_WHERE[name]}"), name)

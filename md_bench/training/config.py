@@ -10,7 +10,6 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
-from md_bench import agents
 from md_bench.config import from_dict, to_dict
 from md_bench.errors import UserError
 
@@ -106,6 +105,8 @@ class ExperimentConfig:
         """Rebuild from run.json data; the agent section is typed by ``algo``."""
         data = dict(data)
         agent_data = data.pop("agent", None) or {}
+        from md_bench import agents
+
         base = from_dict(cls, data)
         _, config_cls = agents.get(base.algo)
         return dataclasses.replace(base, agent=from_dict(config_cls, agent_data, prefix="agent."))
@@ -152,6 +153,8 @@ def make_config(algo: str, preset: str, task: str) -> ExperimentConfig:
     """The preset's full config for ``algo`` on ``task`` (before command-line overrides)."""
     if preset not in _RUN_PRESETS:
         raise UserError(f"unknown preset {preset!r}; allowed: {', '.join(PRESETS)}")
+    from md_bench import agents
+
     _, config_cls = agents.get(algo)
     _check_env_name(task)
     parts = _RUN_PRESETS[preset]

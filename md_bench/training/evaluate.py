@@ -10,7 +10,7 @@ __all__ = ["evaluate", "to_tensor"]
 
 
 def to_tensor(array: np.ndarray, device: torch.device) -> torch.Tensor:
-    """numpy -> torch on ``device`` without changing the dtype (uint8 images stay uint8)."""
+    """Numpy -> torch on ``device`` without changing the dtype (uint8 images stay uint8)."""
     return torch.as_tensor(array).to(device, non_blocking=True)
 
 

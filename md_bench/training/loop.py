@@ -23,7 +23,6 @@ import torch
 
 import md_envs
 from md_bench import agents
-from md_bench.config import diff, flatten
 from md_bench.errors import UserError
 from md_bench.training.checkpoint import load_checkpoint, save_checkpoint
 from md_bench.training.config import ExperimentConfig
@@ -31,13 +30,9 @@ from md_bench.training.env_pool import EnvPool
 from md_bench.training.evaluate import evaluate, to_tensor
 from md_bench.training.progress import Progress
 from md_bench.training.replay import Replay
-from md_bench.training.run_dir import RunDir
+from md_bench.training.run_dir import RESUMABLE_KEYS, RunDir, check_same_config, default_run_dir, suite_and_task
 
-__all__ = ["RunFailed", "RunResult", "default_run_dir", "resolve_device", "train"]
-
-#: Keys that may change when a run is resumed (they do not change what is computed).
-RESUMABLE_KEYS = ("run.progress", "run.device", "run.tensorboard")
-
+__all__ = ["RESUMABLE_KEYS", "RunFailed", "RunResult", "check_same_config", "default_run_dir", "resolve_device", "train"]
 
 class RunFailed(Exception):
     """The run stopped on an error it recorded in run.json (e.g. a non-finite loss)."""
@@ -76,20 +71,6 @@ def resolve_device(name: str) -> torch.device:
     if name.startswith("cuda") and not torch.cuda.is_available():
         raise UserError(f"device {name!r} asked for, but torch sees no CUDA device; use --device cpu or auto")
     return torch.device(name)
-
-
-def default_run_dir(cfg: ExperimentConfig, root: Path = Path("results/runs")) -> Path:
-    """``results/runs/<suite>/<algo>/<task>/seed_<k>``: derived from the run's identity, never a timestamp."""
-    suite, task = _suite_and_task(cfg.env.task)
-    return root / suite / cfg.algo / task / f"seed_{cfg.run.seed}"
-
-
-def _suite_and_task(name: str) -> tuple[str, str]:
-    try:
-        spec = md_envs.find_task(name)
-        return spec.suite, spec.task
-    except md_envs.UnknownEnvError:
-        return "custom", name.replace("/", "_").replace(":", "_")
 
 
 def _versions() -> dict[str, str]:
@@ -280,28 +261,22 @@ class _Trainer:
             self.writer.add_scalar(key, value, self.counters.env_steps)
 
 
-def _check_same_config(run: RunDir, cfg: ExperimentConfig) -> dict[str, Any]:
-    meta = run.read_meta()
-    saved, asked = flatten(meta.get("config", {})), flatten(cfg.to_dict())
-    changed = [d for d in diff(saved, asked) if d[0] not in RESUMABLE_KEYS]
-    if changed:
-        key, old, new = changed[0]
-        more = f" and {len(changed) - 1} more" if len(changed) > 1 else ""
-        raise UserError(f"{run.path} belongs to a different config ({key}: {old!r} there, {new!r} asked{more}); "
-                        "use the same settings to resume it, or another --out")
-    return meta
-
-
 def train(cfg: ExperimentConfig, out: Path | None = None) -> RunResult:
     """Train (or resume, or skip if finished) the run of ``cfg`` in ``out`` (default: ``default_run_dir``)."""
     cfg.validate()
     run = RunDir(out or default_run_dir(cfg))
     if run.exists():
-        meta = _check_same_config(run, cfg)
+        meta = run.read_meta()
+        check_same_config(run.path, meta.get("config", {}), cfg)
         if meta.get("status") == "done":
             return RunResult(run.path, "done", meta.get("env_steps", 0), meta.get("last_eval"),
                              message="already finished; not rerun")
-    suite, task = _suite_and_task(cfg.env.task)
+    with _StopFlag() as stop:
+        return _train(cfg, run, stop)
+
+
+def _train(cfg: ExperimentConfig, run: RunDir, stop: _StopFlag) -> RunResult:
+    suite, task = suite_and_task(cfg.env.task)
     trainer = _Trainer(cfg, run)
     resumed_from = trainer.restore()
     meta = {"algo": cfg.algo, "task": task, "suite": suite, "seed": cfg.run.seed, "preset": cfg.preset,
@@ -317,8 +292,7 @@ def train(cfg: ExperimentConfig, out: Path | None = None) -> RunResult:
         trainer.writer = SummaryWriter(str(run.tensorboard), purge_step=resumed_from)
     progress = Progress(cfg.run.steps, trainer.counters.env_steps, enabled=cfg.run.progress and sys.stderr.isatty())
     try:
-        with _StopFlag() as stop:
-            status = trainer.run_loop(stop, progress)
+        status = trainer.run_loop(stop, progress)
         trainer.checkpoint()
     except RunFailed as error:
         meta.update(status="failed", error=str(error), env_steps=trainer.counters.env_steps)

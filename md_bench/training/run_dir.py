@@ -21,9 +21,25 @@ import json
 import os
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-__all__ = ["LOGS", "AppendLog", "RunDir", "atomic_write_text"]
+import md_envs
+from md_bench.config import diff, flatten
+from md_bench.errors import UserError
+
+if TYPE_CHECKING:
+    from md_bench.training.config import ExperimentConfig
+
+__all__ = [
+    "LOGS",
+    "RESUMABLE_KEYS",
+    "AppendLog",
+    "RunDir",
+    "atomic_write_text",
+    "check_same_config",
+    "default_run_dir",
+    "suite_and_task",
+]
 
 #: Append-only logs and their CSV headers (None: JSON lines).
 LOGS: dict[str, tuple[str, ...] | None] = {
@@ -116,3 +132,32 @@ class RunDir:
             if path.exists():
                 with open(path, "r+b") as handle:
                     handle.truncate(min(sizes.get(name, 0), path.stat().st_size))
+
+
+#: Keys that may change when a run is resumed (they do not change what is computed).
+RESUMABLE_KEYS = ("run.progress", "run.device", "run.tensorboard")
+
+
+def default_run_dir(cfg: ExperimentConfig, root: Path = Path("results/runs")) -> Path:
+    """``results/runs/<suite>/<algo>/<task>/seed_<k>``: derived from the run's identity, never a timestamp."""
+    suite, task = suite_and_task(cfg.env.task)
+    return root / suite / cfg.algo / task / f"seed_{cfg.run.seed}"
+
+
+def suite_and_task(name: str) -> tuple[str, str]:
+    """(suite, task) of a task name; raw Gymnasium ids belong to the ``custom`` suite."""
+    try:
+        spec = md_envs.find_task(name)
+        return spec.suite, spec.task
+    except md_envs.UnknownEnvError:
+        return "custom", name.replace("/", "_").replace(":", "_")
+
+
+def check_same_config(path: Path, saved: dict[str, Any], cfg: ExperimentConfig, remedy: str = "another --out") -> None:
+    """Refuse to resume a run directory whose saved config differs from ``cfg`` (except RESUMABLE_KEYS)."""
+    changed = [d for d in diff(flatten(saved), flatten(cfg.to_dict())) if d[0] not in RESUMABLE_KEYS]
+    if changed:
+        key, old, new = changed[0]
+        more = f" and {len(changed) - 1} more" if len(changed) > 1 else ""
+        raise UserError(f"{path} belongs to a different config ({key}: {old!r} there, {new!r} asked{more}); "
+                        f"use the same settings to resume it, or {remedy}")

@@ -22,28 +22,44 @@ def _parent(pid):
         return int(handle.read().rsplit(")", 1)[1].split()[1])
 
 
+def _wait_until(condition, sweep, log, timeout=120.0):
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline and sweep.poll() is None, log.read_text()
+        time.sleep(0.02)
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc to find the job process")
-def test_submitit_local_sweep_requeues_a_preempted_run_and_resumes_it(tmp_path):
+def test_submitit_local_sweep_requeues_timed_out_and_preempted_runs_and_resumes_them(tmp_path):
+    """What Slurm sends, as submitit expects it: SIGUSR2 to the job before its time limit; on preemption
+    SIGTERM to every process of the job, then SIGUSR2. Both runs are requeued and resume."""
     pytest.importorskip("submitit")
-    results = tmp_path / "res"
+    results, log = tmp_path / "res", tmp_path / "sweep.log"
     argv = sweep_argv(results, "--launcher", "slurm", "--submitit-cluster", "local", "--gpus-per-run", "0",
                       "--cpus-per-run", "1", "--time", "30")
-    sweep = spawn_sweep(argv, tmp_path / "sweep.log", PROBE_UPDATE_SLEEP="0.002")
-    victim = run_dir(results, KEYS[0])
-    deadline = time.monotonic() + 120
-    while not ((victim / "eval.csv").exists() and steps_in(victim / "eval.csv") and holder(victim)):
-        assert time.monotonic() < deadline and sweep.poll() is None, (tmp_path / "sweep.log").read_text()
-        time.sleep(0.02)
-    # What Slurm does before a time limit or a preemption: SIGUSR2 to the job's process (submitit's).
-    os.kill(_parent(holder(victim).pid), signal.SIGUSR2)
-    assert sweep.wait(240) == 0, (tmp_path / "sweep.log").read_text()
-    log = (tmp_path / "sweep.log").read_text()
-    assert "submitit (local): 4 array tasks" in log and "sweep: 4/4 done" in log
+    sweep = spawn_sweep(argv, log, PROBE_UPDATE_SLEEP="0.002")
+    timed_out, preempted = run_dir(results, KEYS[0]), run_dir(results, KEYS[1])
+
+    def part_way(folder):
+        return (folder / "eval.csv").exists() and bool(steps_in(folder / "eval.csv")) and holder(folder)
+
+    _wait_until(lambda: part_way(timed_out) and part_way(preempted), sweep, log)
+    worker = holder(preempted).pid
+    job = _parent(worker)
+    os.kill(_parent(holder(timed_out).pid), signal.SIGUSR2)
+    os.kill(worker, signal.SIGTERM)
+    os.kill(job, signal.SIGTERM)
+    _wait_until(lambda: holder(preempted) is None or holder(preempted).pid != worker, sweep, log)
+    os.kill(job, signal.SIGUSR2)
+    assert sweep.wait(240) == 0, log.read_text()
+    text = log.read_text()
+    assert "submitit (local): 4 array tasks" in text and "sweep: 4/4 done" in text
     assert_complete(results)
-    counters = json.loads((victim / "checkpoint" / "state.json").read_text())["counters"]
-    assert counters["resumes"] == 1, "the requeued task resumed the run from the checkpoint it wrote"
-    assert (victim / LAUNCH_LOG).read_text().count("=== ") == 2
-    assert "stopped by SIGTERM" in (victim / LAUNCH_LOG).read_text()
+    for folder in (timed_out, preempted):
+        counters = json.loads((folder / "checkpoint" / "state.json").read_text())["counters"]
+        assert counters["resumes"] == 1, "the requeued task resumed the run from the checkpoint it wrote"
+        assert (folder / LAUNCH_LOG).read_text().count("=== ") == 2
+        assert "stopped by SIGTERM" in (folder / LAUNCH_LOG).read_text()
 
 
 def test_slurm_run_pickles_without_its_process():
@@ -53,15 +69,24 @@ def test_slurm_run_pickles_without_its_process():
     assert clone._child is None and (clone.grace_s, clone.cpus) == (5, 2)
 
 
-def test_ray_sweep_on_a_local_instance(tmp_path):
+def test_ray_sweep_on_a_local_instance_stopped_by_ctrl_c_and_resumed(tmp_path):
     pytest.importorskip("ray")
-    results = tmp_path / "res"
+    results, log = tmp_path / "res", tmp_path / "sweep1.log"
     argv = sweep_argv(results, "--launcher", "ray", "--gpus-per-run", "0", "--cpus-per-run", "1")
-    sweep = spawn_sweep(argv, tmp_path / "sweep.log")
-    assert sweep.wait(240) == 0, (tmp_path / "sweep.log").read_text()
-    log = (tmp_path / "sweep.log").read_text()
-    assert "ray: 4 tasks, 1 CPUs and 0 GPUs each" in log and "sweep: 4/4 done" in log
+    sweep = spawn_sweep(argv, log, PROBE_UPDATE_SLEEP="0.002")
+    first = run_dir(results, KEYS[0])
+    _wait_until(lambda: (first / "eval.csv").exists() and bool(steps_in(first / "eval.csv")), sweep, log)
+    sweep.send_signal(signal.SIGINT)  # ray.cancel: each running task's run writes a checkpoint
+    assert sweep.wait(120) == 130, log.read_text()
+    assert "stopping: cancelling" in log.read_text()
+    assert "stopped by SIGTERM" in (first / LAUNCH_LOG).read_text()
+
+    again = spawn_sweep(argv, tmp_path / "sweep2.log")
+    assert again.wait(240) == 0, (tmp_path / "sweep2.log").read_text()
+    text = (tmp_path / "sweep2.log").read_text()
+    assert "ray: " in text and "tasks, 1 CPUs and 0 GPUs each" in text and "sweep: 4/4 done" in text
     assert_complete(results)
+    assert json.loads((first / "checkpoint" / "state.json").read_text())["counters"]["resumes"] == 1
 
 
 @pytest.mark.parametrize("module, extra", [("submitit", "slurm"), ("ray", "ray")])

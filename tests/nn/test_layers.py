@@ -43,13 +43,18 @@ def test_init_scales():
     assert abs(float(conv.weight.std()) - math.sqrt(1 / 384)) < 0.05 * math.sqrt(1 / 384)
 
 
-def test_layer_norm_stays_fp32_under_bf16_autocast():
-    norm = LayerNorm(8)
-    x = torch.randn(4, 8)
+def test_layer_norm_uses_fp32_statistics_under_bf16_autocast():
+    torch.manual_seed(0)
+    norm = LayerNorm(64)
+    x = torch.randn(4, 64) * 100 + 1000  # bf16 statistics would lose the small spread around 1000
+    reference = F.layer_norm(x.bfloat16().float(), (64,), eps=1e-3)
     with torch.autocast("cpu", dtype=torch.bfloat16):
         out = norm(x.bfloat16())
-    assert out.dtype == torch.float32
-    torch.testing.assert_close(norm(x), F.layer_norm(x, (8,), eps=1e-3))
+        out32 = LayerNorm(64, fp32_output=True)(x.bfloat16())
+    assert out.dtype == torch.bfloat16 and out32.dtype == torch.float32
+    torch.testing.assert_close(out.float(), reference, atol=0.02, rtol=0.01)  # only the output is rounded
+    torch.testing.assert_close(out32, reference)
+    torch.testing.assert_close(norm(x), F.layer_norm(x, (64,), eps=1e-3))
 
 
 def test_channel_layer_norm_normalises_each_pixel_over_channels():
