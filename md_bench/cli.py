@@ -67,7 +67,9 @@ class _OneLineParser(argparse.ArgumentParser):
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = _OneLineParser(prog="md-bench", description="md-bench: Mind Dreamer and its baselines on one RSSM backbone.")
+    parser = _OneLineParser(
+        prog="md-bench", description="md-bench: Mind Dreamer and its baselines on one RSSM backbone."
+    )
     parser.add_argument("--version", action="version", version=f"md-bench {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -77,15 +79,22 @@ def _parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="train one run (resumes it if its directory exists)")
     run.add_argument("--algo", default="dreamerv3", help="algorithm (default: dreamerv3)")
-    run.add_argument("--env", default="three_ring", help="suite task (walker_walk, three_ring, ...) or Gymnasium id")
+    run.add_argument(
+        "--env", default="three_ring", help="suite task (walker_walk, three_ring, ...) or Gymnasium id"
+    )
     run.add_argument("--preset", default="tiny", help="tiny (CPU), small, paper (default: tiny)")
     run.add_argument("--steps", type=int, help="budget in env steps (frames after action repeat)")
     run.add_argument("--seed", type=int, help="run seed (default 0)")
     run.add_argument("--device", help="auto, cpu, cuda or cuda:N (default auto)")
     run.add_argument("--obs", help="observation type: pixels, proprio (DMC), state (Three-Ring)")
     run.add_argument("--out", help="run directory (default results/runs/<suite>/<algo>/<task>/seed_<k>)")
-    run.add_argument("--set", nargs="+", action="extend", metavar="KEY=VALUE",
-                     help="config overrides, e.g. --set agent.horizon=10 run.train_ratio=256")
+    run.add_argument(
+        "--set",
+        nargs="+",
+        action="extend",
+        metavar="KEY=VALUE",
+        help="config overrides, e.g. --set agent.horizon=10 run.train_ratio=256",
+    )
     run.add_argument("--dry-run", action="store_true", help="print the resolved config and exit")
     run.set_defaults(func=_cmd_run)
 
@@ -96,8 +105,6 @@ def _parser() -> argparse.ArgumentParser:
     launch_commands.register(sub)
     analysis_commands.register(sub)
     return parser
-
-
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -60,7 +60,9 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
         try:
             number = float(value) if tp is float else _to_int(value)
         except (TypeError, ValueError):
-            raise UserError(f"config key {key!r} takes a{'n integer' if tp is int else ' number'}, got {value!r}")
+            raise UserError(  # noqa: B904 - the parse error is the message
+                f"config key {key!r} takes a{'n integer' if tp is int else ' number'}, got {value!r}"
+            )
         return number
     if tp is str:
         return str(value)
@@ -83,14 +85,20 @@ def from_dict(cls: type[T], data: Mapping[str, Any], prefix: str = "") -> T:
     types_ = _field_types(cls)
     unknown = sorted(set(data) - set(types_))
     if unknown:
-        raise UserError(f"unknown config key {prefix + unknown[0]!r}; allowed: {', '.join(prefix + k for k in types_)}")
+        raise UserError(
+            f"unknown config key {prefix + unknown[0]!r}; allowed: {', '.join(prefix + k for k in types_)}"
+        )
     kwargs = {k: _coerce(v, types_[k], prefix + k) for k, v in data.items()}
     return cls(**kwargs)
 
 
 def flatten(cfg: Any, prefix: str = "") -> dict[str, Any]:
     """Dotted-path view of every leaf of a config or its dict form: ``{"agent.horizon": 15, ...}``."""
-    items = cfg.items() if isinstance(cfg, Mapping) else ((f.name, getattr(cfg, f.name)) for f in dataclasses.fields(cfg))
+    items = (
+        cfg.items()
+        if isinstance(cfg, Mapping)
+        else ((f.name, getattr(cfg, f.name)) for f in dataclasses.fields(cfg))
+    )
     out: dict[str, Any] = {}
     for name, value in items:
         if dataclasses.is_dataclass(value) or isinstance(value, Mapping):
@@ -113,7 +121,9 @@ def parse_value(cfg: Any, key: str, text: str) -> Any:
             raise UserError(f"unknown config key {key!r}; allowed at this level: {allowed}")
         if i == len(parts) - 1:
             if dataclasses.is_dataclass(getattr(node, part)):
-                raise UserError(f"config key {key!r} is a section; set one of its fields, e.g. {key}.<field>=...")
+                raise UserError(
+                    f"config key {key!r} is a section; set one of its fields, e.g. {key}.<field>=..."
+                )
             return _coerce(text, types_[part], key)
         node = getattr(node, part)
     raise UserError(f"empty config key in {key!r}")

@@ -8,17 +8,23 @@ import pytest
 from md_bench.cli import main
 
 
-@pytest.mark.parametrize("argv, fragment", [
-    (["bogus"], "invalid choice: 'bogus'"),
-    (["envs", "--suite", "nope"], "unknown suite 'nope'; allowed: dmc20, three-ring"),
-    (["run", "--algo", "nope", "--dry-run"], "unknown algo 'nope'"),
-    (["run", "--env", "nope", "--dry-run"], "unknown env 'nope'"),
-    (["run", "--preset", "huge", "--dry-run"], "unknown preset 'huge'; allowed: tiny, small, paper"),
-    (["run", "--set", "agent.nope=1", "--dry-run"], "unknown config key 'agent.nope'"),
-    (["run", "--set", "run.steps=many", "--dry-run"], "config key 'run.steps' takes an integer, got 'many'"),
-    (["run", "--device", "tpu", "--dry-run"], "unknown device 'tpu'"),
-    (["run", "--obs", "rgb", "--dry-run"], "unknown observation type"),
-])
+@pytest.mark.parametrize(
+    "argv, fragment",
+    [
+        (["bogus"], "invalid choice: 'bogus'"),
+        (["envs", "--suite", "nope"], "unknown suite 'nope'; allowed: dmc20, three-ring"),
+        (["run", "--algo", "nope", "--dry-run"], "unknown algo 'nope'"),
+        (["run", "--env", "nope", "--dry-run"], "unknown env 'nope'"),
+        (["run", "--preset", "huge", "--dry-run"], "unknown preset 'huge'; allowed: tiny, small, paper"),
+        (["run", "--set", "agent.nope=1", "--dry-run"], "unknown config key 'agent.nope'"),
+        (
+            ["run", "--set", "run.steps=many", "--dry-run"],
+            "config key 'run.steps' takes an integer, got 'many'",
+        ),
+        (["run", "--device", "tpu", "--dry-run"], "unknown device 'tpu'"),
+        (["run", "--obs", "rgb", "--dry-run"], "unknown observation type"),
+    ],
+)
 def test_user_mistakes_are_one_line_and_exit_2(argv, fragment, capsys):
     with pytest.raises(SystemExit) as info:
         code = main(argv)
@@ -30,7 +36,9 @@ def test_user_mistakes_are_one_line_and_exit_2(argv, fragment, capsys):
 
 
 def test_console_script_runs_without_traceback():
-    proc = subprocess.run([sys.executable, "-m", "md_bench.cli", "run", "--env", "nope"], capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "md_bench.cli", "run", "--env", "nope"], capture_output=True, text=True
+    )
     assert proc.returncode == 2 and "Traceback" not in proc.stderr and "unknown env 'nope'" in proc.stderr
 
 

@@ -31,9 +31,21 @@ def describe_tasks(specs: Iterable[TaskSpec]) -> str:
     for spec in specs:
         for obs_type in spec.obs_types:
             env = md_envs.make(spec.task, obs_type=obs_type)
-            rows.append((spec.suite, spec.task, spec.gym_id, obs_type, str(spec.action_repeat),
-                         describe_space(env.observation_space), describe_space(env.action_space)))
+            rows.append(
+                (
+                    spec.suite,
+                    spec.task,
+                    spec.gym_id,
+                    obs_type,
+                    str(spec.action_repeat),
+                    describe_space(env.observation_space),
+                    describe_space(env.action_space),
+                )
+            )
             env.close()
     widths = [max(len(r[i]) for r in rows + [header]) for i in range(len(header))]
-    lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in [header] + rows]
+    lines = [
+        "  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip()
+        for row in [header] + rows
+    ]
     return "\n".join(lines)

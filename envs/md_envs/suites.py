@@ -64,7 +64,9 @@ SUITES: dict[str, tuple[TaskSpec, ...]] = {
     "dmc20": tuple(_dmc_spec(t) for t in DMC20),
     "three-ring": (
         TaskSpec("three-ring", "three_ring", f"{NAMESPACE}/ThreeRing-v0", ("pixels", "state"), 1),
-        TaskSpec("three-ring", "three_ring_sparse", f"{NAMESPACE}/ThreeRingSparse-v0", ("pixels", "state"), 1),
+        TaskSpec(
+            "three-ring", "three_ring_sparse", f"{NAMESPACE}/ThreeRingSparse-v0", ("pixels", "state"), 1
+        ),
     ),
     # Probe tasks with known optimal returns, for learning tests (see md_envs.probes).
     "probes": (TaskSpec("probes", "sign_match", f"{NAMESPACE}/SignMatch-v0", ("state",), 1),),
@@ -84,7 +86,7 @@ def suite_tasks(suite: str) -> tuple[TaskSpec, ...]:
 
 
 def find_task(name: str) -> TaskSpec:
-    """Resolve a task name (``walker_walk``, ``dmc_walker_walk``, ``dmc20/walker_walk``) or a registered id."""
+    """Resolve a task name (``walker_walk``, ``dmc_walker_walk``, ``dmc20/walker_walk``) or its id."""
     for spec in all_tasks():
         if name in (spec.task, spec.gym_id, f"{spec.suite}/{spec.task}") or (
             spec.suite == "dmc20" and name == f"dmc_{spec.task}"

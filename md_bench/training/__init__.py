@@ -19,9 +19,20 @@ __all__ = [
     "train",
 ]
 
-_WHERE = {name: "config" for name in ("EnvConfig", "ExperimentConfig", "ReplayConfig", "RunConfig", "make_config",
-                                       "resolve_config")}
-_WHERE.update({name: "loop" for name in ("RunFailed", "RunResult", "default_run_dir", "resolve_device", "train")})
+_WHERE = {
+    name: "config"
+    for name in (
+        "EnvConfig",
+        "ExperimentConfig",
+        "ReplayConfig",
+        "RunConfig",
+        "make_config",
+        "resolve_config",
+    )
+}
+_WHERE.update(
+    {name: "loop" for name in ("RunFailed", "RunResult", "default_run_dir", "resolve_device", "train")}
+)
 
 
 def __getattr__(name: str):

@@ -24,7 +24,9 @@ class Checkpoint(dict):
     """What a checkpoint holds: keys ``agent``, ``rng`` and ``state``."""
 
 
-def save_checkpoint(run: RunDir, agent_state: dict[str, Any], rng: dict[str, Any], state: dict[str, Any]) -> None:
+def save_checkpoint(
+    run: RunDir, agent_state: dict[str, Any], rng: dict[str, Any], state: dict[str, Any]
+) -> None:
     """Write a checkpoint next to the current one, then swap it in by renaming."""
     tmp = run.path / "checkpoint.tmp"
     old = run.path / "checkpoint.old"

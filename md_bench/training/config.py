@@ -47,9 +47,11 @@ class ReplayConfig:
 
 @dataclass(frozen=True)
 class RunConfig:
-    """Budget, schedule and bookkeeping. Every ``*_every`` and ``steps`` counts env steps (frames after repeat)."""
+    """Budget, schedule and bookkeeping; ``steps`` and ``*_every`` count env steps (frames after repeat)."""
 
-    steps: int = 1_000_000  # budget in env steps (frames after action repeat; 1M = 500k policy steps at repeat 2)
+    steps: int = (
+        1_000_000  # budget in env steps (frames after action repeat; 1M = 500k policy steps at repeat 2)
+    )
     seed: int = 0
     device: str = "auto"  # auto | cpu | cuda | cuda:N
     train_ratio: float = 512.0  # replayed steps per policy step: updates per policy step = ratio / (B * T)
@@ -79,12 +81,21 @@ class ExperimentConfig:
             (self.run.steps > 0, "run.steps must be positive"),
             (self.run.train_ratio >= 0, "run.train_ratio must be >= 0"),
             (self.run.prefill >= 1, "run.prefill must be >= 1 (the first update needs data)"),
-            (self.run.eval_every > 0 and self.run.checkpoint_every > 0, "run.eval_every and run.checkpoint_every must be positive"),
+            (
+                self.run.eval_every > 0 and self.run.checkpoint_every > 0,
+                "run.eval_every and run.checkpoint_every must be positive",
+            ),
             (self.run.eval_episodes >= 0, "run.eval_episodes must be >= 0"),
             (self.run.log_every > 0, "run.log_every must be positive"),
             (self.env.num_envs >= 1, "env.num_envs must be >= 1"),
-            (self.replay.batch_size >= 1 and self.replay.batch_length >= 2, "replay.batch_size >= 1 and replay.batch_length >= 2"),
-            (self.replay.capacity >= self.replay.batch_length, "replay.capacity must hold at least one batch_length window"),
+            (
+                self.replay.batch_size >= 1 and self.replay.batch_length >= 2,
+                "replay.batch_size >= 1 and replay.batch_length >= 2",
+            ),
+            (
+                self.replay.capacity >= self.replay.batch_length,
+                "replay.capacity must hold at least one batch_length window",
+            ),
         ]
         for ok, message in checks:
             if not ok:
@@ -116,8 +127,15 @@ _RUN_PRESETS: dict[str, dict[str, Any]] = {
     # CPU tests and smoke runs: small batches, frequent evaluation, one eval episode.
     "tiny": dict(
         replay=ReplayConfig(capacity=100_000, batch_size=8, batch_length=32),
-        run=RunConfig(steps=20_000, train_ratio=128.0, prefill=256, eval_every=2_000, eval_episodes=1,
-                      checkpoint_every=5_000, log_every=20),
+        run=RunConfig(
+            steps=20_000,
+            train_ratio=128.0,
+            prefill=256,
+            eval_every=2_000,
+            eval_episodes=1,
+            checkpoint_every=5_000,
+            log_every=20,
+        ),
     ),
     # DreamerV3 "small" (the V3-23 DMC default size) with the paper's schedule.
     "small": dict(replay=ReplayConfig(), run=RunConfig()),
@@ -134,7 +152,9 @@ def _check_obs(env: EnvConfig) -> None:
     except md_envs.UnknownEnvError:
         return  # a raw Gymnasium id: its own constructor checks its options
     if env.obs and env.obs not in spec.obs_types:
-        raise UserError(f"unknown observation type {env.obs!r} for {spec.task}; allowed: {', '.join(spec.obs_types)}")
+        raise UserError(
+            f"unknown observation type {env.obs!r} for {spec.task}; allowed: {', '.join(spec.obs_types)}"
+        )
 
 
 def _check_env_name(task: str) -> None:
@@ -158,14 +178,22 @@ def make_config(algo: str, preset: str, task: str) -> ExperimentConfig:
     _, config_cls = agents.get(algo)
     _check_env_name(task)
     parts = _RUN_PRESETS[preset]
-    cfg = ExperimentConfig(algo=algo, preset=preset, env=EnvConfig(task=task), replay=parts["replay"],
-                           run=parts["run"], agent=config_cls.preset(preset))
+    cfg = ExperimentConfig(
+        algo=algo,
+        preset=preset,
+        env=EnvConfig(task=task),
+        replay=parts["replay"],
+        run=parts["run"],
+        agent=config_cls.preset(preset),
+    )
     cfg.validate()
     return cfg
 
 
-def resolve_config(algo: str, preset: str, task: str, overrides: list[str] | tuple[str, ...] = ()) -> ExperimentConfig:
-    """The config a run uses: the preset's, then ``key=value`` overrides in order (what ``md-bench run`` saves)."""
+def resolve_config(
+    algo: str, preset: str, task: str, overrides: list[str] | tuple[str, ...] = ()
+) -> ExperimentConfig:
+    """The config a run uses: the preset's, then ``key=value`` overrides in order (what a run saves)."""
     from md_bench.config import apply_overrides
 
     return apply_overrides(make_config(algo, preset, task), overrides)

@@ -56,9 +56,11 @@ class EnvPool:
         return len(self.envs)
 
     def _reset_all(self) -> Rows:
-        obs = [env.reset(seed=seed)[0] for env, seed in zip(self.envs, self.seeds)]
+        obs = [env.reset(seed=seed)[0] for env, seed in zip(self.envs, self.seeds, strict=True)]
         n = len(self.envs)
-        return Rows(np.stack(obs), np.zeros(n, np.float32), np.ones(n, bool), np.zeros(n, bool), np.zeros(n, bool))
+        return Rows(
+            np.stack(obs), np.zeros(n, np.float32), np.ones(n, bool), np.zeros(n, bool), np.zeros(n, bool)
+        )
 
     def step(self, actions: np.ndarray) -> tuple[Rows, int, list[Episode]]:
         """Step every env that is not at an episode end, reset the others.
@@ -67,8 +69,13 @@ class EnvPool:
         episodes that finished with this step.
         """
         prev, episodes, frames = self.rows, [], 0
-        out = Rows(prev.obs.copy(), np.zeros(len(self), np.float32), np.zeros(len(self), bool),
-                   np.zeros(len(self), bool), np.zeros(len(self), bool))
+        out = Rows(
+            prev.obs.copy(),
+            np.zeros(len(self), np.float32),
+            np.zeros(len(self), bool),
+            np.zeros(len(self), bool),
+            np.zeros(len(self), bool),
+        )
         for i, env in enumerate(self.envs):
             if prev.is_last[i]:
                 out.obs[i] = env.reset()[0]

@@ -15,7 +15,9 @@ def to_tensor(array: np.ndarray, device: torch.device) -> torch.Tensor:
 
 
 @torch.no_grad()
-def evaluate(agent, env: gym.Env, episodes: int, seed: int, device: torch.device, mode: bool = True) -> list[float]:
+def evaluate(
+    agent, env: gym.Env, episodes: int, seed: int, device: torch.device, mode: bool = True
+) -> list[float]:
     """Returns of ``episodes`` full episodes, the first reset seeded with ``seed``."""
     returns = []
     for k in range(episodes):
@@ -23,8 +25,9 @@ def evaluate(agent, env: gym.Env, episodes: int, seed: int, device: torch.device
         state = agent.init_policy_state(1)
         is_first, total, done = True, 0.0, False
         while not done:
-            action, state = agent.act(to_tensor(obs[None], device), to_tensor(np.array([is_first]), device),
-                                      state, mode=mode)
+            action, state = agent.act(
+                to_tensor(obs[None], device), to_tensor(np.array([is_first]), device), state, mode=mode
+            )
             obs, reward, terminated, truncated, _ = env.step(action[0].cpu().numpy())
             total += float(reward)
             is_first, done = False, terminated or truncated

@@ -30,9 +30,24 @@ from md_bench.training.env_pool import EnvPool
 from md_bench.training.evaluate import evaluate, to_tensor
 from md_bench.training.progress import Progress
 from md_bench.training.replay import Replay
-from md_bench.training.run_dir import RESUMABLE_KEYS, RunDir, check_same_config, default_run_dir, suite_and_task
+from md_bench.training.run_dir import (
+    RESUMABLE_KEYS,
+    RunDir,
+    check_same_config,
+    default_run_dir,
+    suite_and_task,
+)
 
-__all__ = ["RESUMABLE_KEYS", "RunFailed", "RunResult", "check_same_config", "default_run_dir", "resolve_device", "train"]
+__all__ = [
+    "RESUMABLE_KEYS",
+    "RunFailed",
+    "RunResult",
+    "check_same_config",
+    "default_run_dir",
+    "resolve_device",
+    "train",
+]
+
 
 class RunFailed(Exception):
     """The run stopped on an error it recorded in run.json (e.g. a non-finite loss)."""
@@ -125,8 +140,15 @@ class _Trainer:
         self.eval_env = probe
         agent_cls, _ = agents.get(cfg.algo)
         self.agent = agent_cls(cfg.agent, self.obs_space, self.act_space, self.device)
-        self.replay = Replay(cfg.replay.capacity, cfg.env.num_envs, self.obs_space.shape, self.obs_space.dtype,
-                             self.act_space.shape, self.act_space.dtype, seed=seed)
+        self.replay = Replay(
+            cfg.replay.capacity,
+            cfg.env.num_envs,
+            self.obs_space.shape,
+            self.obs_space.dtype,
+            self.act_space.shape,
+            self.act_space.dtype,
+            seed=seed,
+        )
         self.act_space.seed(seed)
         self.metric_sums: dict[str, list[torch.Tensor]] = {}
 
@@ -152,8 +174,11 @@ class _Trainer:
     def checkpoint(self) -> None:
         self.replay.flush(self.run.replay)
         c = self.counters
-        state = {"counters": {k: getattr(c, k) for k in c.__dataclass_fields__}, "replay": self.replay.state_dict(),
-                 "logs": self.run.log_sizes()}
+        state = {
+            "counters": {k: getattr(c, k) for k in c.__dataclass_fields__},
+            "replay": self.replay.state_dict(),
+            "logs": self.run.log_sizes(),
+        }
         save_checkpoint(self.run, self.agent.state_dict(), self._rng_state(), state)
         self.replay.prune(self.run.replay)
 
@@ -196,19 +221,33 @@ class _Trainer:
             if c.policy_steps < cfg.run.prefill:
                 actions = np.stack([self.act_space.sample() for _ in range(len(pool))])
             else:
-                action_t, policy_state = self.agent.act(to_tensor(rows.obs, self.device),
-                                                        to_tensor(rows.is_first, self.device), policy_state, mode=False)
+                action_t, policy_state = self.agent.act(
+                    to_tensor(rows.obs, self.device),
+                    to_tensor(rows.is_first, self.device),
+                    policy_state,
+                    mode=False,
+                )
                 actions = action_t.cpu().numpy()
             for i in range(len(pool)):
-                self.replay.add(i, {"obs": rows.obs[i], "action": actions[i], "reward": rows.reward[i],
-                                    "is_first": rows.is_first[i], "is_last": rows.is_last[i],
-                                    "is_terminal": rows.is_terminal[i]})
+                self.replay.add(
+                    i,
+                    {
+                        "obs": rows.obs[i],
+                        "action": actions[i],
+                        "reward": rows.reward[i],
+                        "is_first": rows.is_first[i],
+                        "is_last": rows.is_last[i],
+                        "is_terminal": rows.is_terminal[i],
+                    },
+                )
             _, frames, episodes = pool.step(actions)
             c.env_steps += frames
             c.policy_steps += frames // self.action_repeat
             for episode in episodes:
                 c.episodes += 1
-                self.logs["scores.csv"].write({"step": c.env_steps, "return": episode.ret, "length": episode.length})
+                self.logs["scores.csv"].write(
+                    {"step": c.env_steps, "return": episode.ret, "length": episode.length}
+                )
                 self.scalar("train/episode_return", episode.ret)
             while c.updates < self.updates_owed():
                 self.update()
@@ -234,7 +273,9 @@ class _Trainer:
         losses = [v for k, v in metrics.items() if k.startswith("loss/")]
         if losses and not bool(torch.isfinite(torch.stack([v.float() for v in losses])).all()):
             bad = sorted(k for k, v in metrics.items() if k.startswith("loss/") and not torch.isfinite(v))
-            raise RunFailed(f"non-finite loss ({', '.join(bad)}) at update {c.updates}, env step {c.env_steps}")
+            raise RunFailed(
+                f"non-finite loss ({', '.join(bad)}) at update {c.updates}, env step {c.env_steps}"
+            )
         for k, v in metrics.items():
             self.metric_sums.setdefault(k, []).append(v.detach().float())
         if c.updates % cfg.run.log_every == 0:
@@ -249,9 +290,13 @@ class _Trainer:
         cfg, c = self.cfg, self.counters
         if cfg.run.eval_episodes == 0:
             return
-        returns = evaluate(self.agent, self.eval_env, cfg.run.eval_episodes,
-                           seed=cfg.run.seed + cfg.env.eval_seed_offset + 1000 * c.resumes + c.env_steps,
-                           device=self.device)
+        returns = evaluate(
+            self.agent,
+            self.eval_env,
+            cfg.run.eval_episodes,
+            seed=cfg.run.seed + cfg.env.eval_seed_offset + 1000 * c.resumes + c.env_steps,
+            device=self.device,
+        )
         c.last_eval, c.last_eval_step = float(np.mean(returns)), c.env_steps
         self.logs["eval.csv"].write({"step": c.env_steps, "return": c.last_eval, "episodes": len(returns)})
         self.scalar("eval/return", c.last_eval)
@@ -269,8 +314,13 @@ def train(cfg: ExperimentConfig, out: Path | None = None) -> RunResult:
         meta = run.read_meta()
         check_same_config(run.path, meta.get("config", {}), cfg)
         if meta.get("status") == "done":
-            return RunResult(run.path, "done", meta.get("env_steps", 0), meta.get("last_eval"),
-                             message="already finished; not rerun")
+            return RunResult(
+                run.path,
+                "done",
+                meta.get("env_steps", 0),
+                meta.get("last_eval"),
+                message="already finished; not rerun",
+            )
     with _StopFlag() as stop:
         return _train(cfg, run, stop)
 
@@ -279,10 +329,21 @@ def _train(cfg: ExperimentConfig, run: RunDir, stop: _StopFlag) -> RunResult:
     suite, task = suite_and_task(cfg.env.task)
     trainer = _Trainer(cfg, run)
     resumed_from = trainer.restore()
-    meta = {"algo": cfg.algo, "task": task, "suite": suite, "seed": cfg.run.seed, "preset": cfg.preset,
-            "config": cfg.to_dict(), "versions": _versions(), "status": "running", "budget": cfg.run.steps,
-            "env_steps": trainer.counters.env_steps, "action_repeat": trainer.action_repeat,
-            "device": str(trainer.device), "error": None}
+    meta = {
+        "algo": cfg.algo,
+        "task": task,
+        "suite": suite,
+        "seed": cfg.run.seed,
+        "preset": cfg.preset,
+        "config": cfg.to_dict(),
+        "versions": _versions(),
+        "status": "running",
+        "budget": cfg.run.steps,
+        "env_steps": trainer.counters.env_steps,
+        "action_repeat": trainer.action_repeat,
+        "device": str(trainer.device),
+        "error": None,
+    }
     run.write_meta(meta)
     trainer.logs = run.open_logs()
     trainer.writer = None
@@ -290,14 +351,18 @@ def _train(cfg: ExperimentConfig, run: RunDir, stop: _StopFlag) -> RunResult:
         from torch.utils.tensorboard import SummaryWriter
 
         trainer.writer = SummaryWriter(str(run.tensorboard), purge_step=resumed_from)
-    progress = Progress(cfg.run.steps, trainer.counters.env_steps, enabled=cfg.run.progress and sys.stderr.isatty())
+    progress = Progress(
+        cfg.run.steps, trainer.counters.env_steps, enabled=cfg.run.progress and sys.stderr.isatty()
+    )
     try:
         status = trainer.run_loop(stop, progress)
         trainer.checkpoint()
     except RunFailed as error:
         meta.update(status="failed", error=str(error), env_steps=trainer.counters.env_steps)
         run.write_meta(meta)
-        raise RunFailed(f"{error}; run marked failed in {run.run_json}; the last good checkpoint is kept") from None
+        raise RunFailed(
+            f"{error}; run marked failed in {run.run_json}; the last good checkpoint is kept"
+        ) from None
     finally:
         progress.close()
         for log in trainer.logs.values():
@@ -305,7 +370,13 @@ def _train(cfg: ExperimentConfig, run: RunDir, stop: _StopFlag) -> RunResult:
         if trainer.writer is not None:
             trainer.writer.close()
     c = trainer.counters
-    meta.update(status=status, env_steps=c.env_steps, updates=c.updates, episodes=c.episodes, last_eval=c.last_eval)
+    meta.update(
+        status=status, env_steps=c.env_steps, updates=c.updates, episodes=c.episodes, last_eval=c.last_eval
+    )
     run.write_meta(meta)
-    message = "" if status == "done" else f"stopped by {stop.signal}; checkpoint written, rerun the same command to resume"
+    message = (
+        ""
+        if status == "done"
+        else f"stopped by {stop.signal}; checkpoint written, rerun the same command to resume"
+    )
     return RunResult(run.path, status, c.env_steps, c.last_eval, resumed_from, message)

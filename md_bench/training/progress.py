@@ -11,8 +11,9 @@ class Progress:
     """A thin tqdm bar over env steps; silent when disabled (tests, pipes, sweeps)."""
 
     def __init__(self, total: int, initial: int, enabled: bool):
-        self._bar = tqdm(total=total, initial=initial, unit="step", dynamic_ncols=True, disable=not enabled,
-                         smoothing=0.05)
+        self._bar = tqdm(
+            total=total, initial=initial, unit="step", dynamic_ncols=True, disable=not enabled, smoothing=0.05
+        )
         self._last = initial
 
     def update(self, env_steps: int, updates: int, last_eval: float | None) -> None:

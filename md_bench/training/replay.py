@@ -28,8 +28,16 @@ _CHUNK = re.compile(r"stream(\d+)-(\d+)-(\d+)\.npz$")
 class Replay:
     """Circular per-stream storage with uniform sampling of ``T``-step windows."""
 
-    def __init__(self, capacity: int, num_streams: int, obs_shape: tuple[int, ...], obs_dtype: np.dtype,
-                 action_shape: tuple[int, ...], action_dtype: np.dtype, seed: int = 0):
+    def __init__(
+        self,
+        capacity: int,
+        num_streams: int,
+        obs_shape: tuple[int, ...],
+        obs_dtype: np.dtype,
+        action_shape: tuple[int, ...],
+        action_dtype: np.dtype,
+        seed: int = 0,
+    ):
         self.num_streams = num_streams
         self.stream_capacity = max(1, capacity // num_streams)
         cap = (num_streams, self.stream_capacity)
@@ -61,7 +69,7 @@ class Replay:
         return np.maximum(np.minimum(self.counts, self.stream_capacity) - length + 1, 0)
 
     def sample(self, batch_size: int, length: int) -> dict[str, np.ndarray]:
-        """A batch ``[B, T, ...]`` of windows drawn uniformly over all valid starts; ``is_first[:, 0]`` is set."""
+        """A batch ``[B, T, ...]`` of windows drawn uniformly over valid starts, ``is_first[:, 0]`` set."""
         windows = self.num_windows(length)
         total = int(windows.sum())
         if total == 0:
@@ -106,7 +114,9 @@ class Replay:
     def restore(self, directory: Path, state: dict[str, Any]) -> None:
         """Reload rows up to the checkpoint's counts; chunks written after it are trimmed or removed."""
         counts = np.asarray(state["counts"], np.int64)
-        assert counts.shape == (self.num_streams,), f"checkpoint has {counts.shape} streams, replay {self.num_streams}"
+        assert counts.shape == (self.num_streams,), (
+            f"checkpoint has {counts.shape} streams, replay {self.num_streams}"
+        )
         for s in range(self.num_streams):
             end = int(counts[s])
             for chunk, (first, last) in self._chunks(directory, s):
@@ -126,7 +136,7 @@ class Replay:
                 keep_from = max(first, end - self.stream_capacity)
                 logical = np.arange(keep_from, last)
                 for k, v in rows.items():
-                    self.data[k][s, logical % self.stream_capacity] = v[keep_from - first:]
+                    self.data[k][s, logical % self.stream_capacity] = v[keep_from - first :]
         self.counts = counts.copy()
         self.flushed = counts.copy()
         self.rng.bit_generator.state = state["rng"]

@@ -123,7 +123,9 @@ class RunDir:
 
     def log_sizes(self) -> dict[str, int]:
         """Current size in bytes of each log (recorded in checkpoints)."""
-        return {name: (self.path / name).stat().st_size if (self.path / name).exists() else 0 for name in LOGS}
+        return {
+            name: (self.path / name).stat().st_size if (self.path / name).exists() else 0 for name in LOGS
+        }
 
     def truncate_logs(self, sizes: dict[str, int]) -> None:
         """Cut each log back to the size a checkpoint recorded (rows written after it are dropped)."""
@@ -153,11 +155,15 @@ def suite_and_task(name: str) -> tuple[str, str]:
         return "custom", name.replace("/", "_").replace(":", "_")
 
 
-def check_same_config(path: Path, saved: dict[str, Any], cfg: ExperimentConfig, remedy: str = "another --out") -> None:
+def check_same_config(
+    path: Path, saved: dict[str, Any], cfg: ExperimentConfig, remedy: str = "another --out"
+) -> None:
     """Refuse to resume a run directory whose saved config differs from ``cfg`` (except RESUMABLE_KEYS)."""
     changed = [d for d in diff(flatten(saved), flatten(cfg.to_dict())) if d[0] not in RESUMABLE_KEYS]
     if changed:
         key, old, new = changed[0]
         more = f" and {len(changed) - 1} more" if len(changed) > 1 else ""
-        raise UserError(f"{path} belongs to a different config ({key}: {old!r} there, {new!r} asked{more}); "
-                        f"use the same settings to resume it, or {remedy}")
+        raise UserError(
+            f"{path} belongs to a different config ({key}: {old!r} there, {new!r} asked{more}); "
+            f"use the same settings to resume it, or {remedy}"
+        )

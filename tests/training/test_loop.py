@@ -25,9 +25,19 @@ def probe_algo(monkeypatch):
 
 def _cfg(*overrides, steps=1200):
     cfg = make_config("probe", "tiny", "three_ring")
-    base = [f"run.steps={steps}", "env.obs=state", "run.prefill=100", "run.train_ratio=64", "run.eval_every=400",
-            "run.checkpoint_every=500", "run.log_every=5", "run.tensorboard=false", "replay.batch_size=4",
-            "replay.batch_length=8", "run.eval_episodes=1"]
+    base = [
+        f"run.steps={steps}",
+        "env.obs=state",
+        "run.prefill=100",
+        "run.train_ratio=64",
+        "run.eval_every=400",
+        "run.checkpoint_every=500",
+        "run.log_every=5",
+        "run.tensorboard=false",
+        "replay.batch_size=4",
+        "replay.batch_length=8",
+        "run.eval_episodes=1",
+    ]
     return apply_overrides(cfg, base + list(overrides))
 
 
@@ -58,7 +68,9 @@ def test_counts_schedules_and_files(tmp_path):
 def test_resume_continues_counters_and_logs_without_gaps(tmp_path, monkeypatch):
     out = tmp_path / "run"
     train(_cfg(), tmp_path / "reference")
-    monkeypatch.setenv("PROBE_CRASH_AT_UPDATE", "2100")  # past the checkpoint at 1000 env steps (1800 updates)
+    monkeypatch.setenv(
+        "PROBE_CRASH_AT_UPDATE", "2100"
+    )  # past the checkpoint at 1000 env steps (1800 updates)
     with pytest.raises(SystemExit):
         train(_cfg(), out)
     assert RunDir(out).read_meta()["status"] == "running"
@@ -77,7 +89,9 @@ def test_resume_continues_counters_and_logs_without_gaps(tmp_path, monkeypatch):
 
 def test_different_config_is_refused_in_one_line(tmp_path):
     train(_cfg(steps=600), tmp_path / "run")
-    with pytest.raises(UserError, match=r"belongs to a different config \(run.train_ratio: 64.0 there, 32.0 asked\)"):
+    with pytest.raises(
+        UserError, match=r"belongs to a different config \(run.train_ratio: 64.0 there, 32.0 asked\)"
+    ):
         train(_cfg("run.train_ratio=32", steps=600), tmp_path / "run")
 
 

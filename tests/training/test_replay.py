@@ -6,8 +6,17 @@ from md_bench.training.replay import Replay
 
 def _fill(replay, stream, start, n):
     for t in range(start, start + n):
-        replay.add(stream, {"obs": np.full((2,), 1000 * stream + t, np.float32), "action": np.array([t], np.float32),
-                            "reward": float(t), "is_first": t == 0, "is_last": False, "is_terminal": False})
+        replay.add(
+            stream,
+            {
+                "obs": np.full((2,), 1000 * stream + t, np.float32),
+                "action": np.array([t], np.float32),
+                "reward": float(t),
+                "is_first": t == 0,
+                "is_last": False,
+                "is_terminal": False,
+            },
+        )
 
 
 def _replay(capacity=40, streams=2):
@@ -73,5 +82,8 @@ def test_flush_and_restore_round_trip_drops_rows_after_the_checkpoint(tmp_path):
     restored.flush(tmp_path)
     restored.prune(tmp_path)
     assert not (tmp_path / "stream0-000000000000-000000000008.npz").exists(), "fully evicted chunk pruned"
-    ranges = sorted(tuple(int(x) for x in n[:-4].split("-")[1:]) for n in names + ["stream0-000000000017-000000000019.npz"])
+    ranges = sorted(
+        tuple(int(x) for x in n[:-4].split("-")[1:])
+        for n in names + ["stream0-000000000017-000000000019.npz"]
+    )
     assert (17, 19) in ranges and (tmp_path / "stream0-000000000017-000000000019.npz").exists()
