@@ -24,7 +24,12 @@ def _cmd_envs(args: argparse.Namespace) -> int:
 
     specs = md_envs.suite_tasks(args.suite) if args.suite else md_envs.all_tasks()
     print(describe_tasks(specs))
-    print("\nsuites: " + ", ".join(f"{name} ({len(t)} task{'s' if len(t) != 1 else ''})" for name, t in md_envs.SUITES.items()))
+    print(
+        "\nsuites: "
+        + ", ".join(
+            f"{name} ({len(t)} task{'s' if len(t) != 1 else ''})" for name, t in md_envs.SUITES.items()
+        )
+    )
     return 0
 
 

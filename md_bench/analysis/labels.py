@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from md_envs.suites import DMC20
+
 __all__ = [
     "PAPER_METHODS",
     "PAPER_TASKS",
@@ -15,29 +17,8 @@ __all__ = [
 # The column order of every table in the paper (Tables performance-comparison and threshold-90..75).
 PAPER_METHODS: tuple[str, ...] = ("dreamerv2", "dreamerv3", "md_h10", "md_h15", "md_h5", "plan2explore")
 
-# The 20 DMC Vision tasks, in the paper's row order.
-PAPER_TASKS: tuple[str, ...] = (
-    "acrobot_swingup",
-    "cartpole_balance",
-    "cartpole_balance_sparse",
-    "cartpole_swingup",
-    "cartpole_swingup_sparse",
-    "cheetah_run",
-    "cup_catch",
-    "finger_spin",
-    "finger_turn_easy",
-    "finger_turn_hard",
-    "hopper_hop",
-    "hopper_stand",
-    "pendulum_swingup",
-    "quadruped_run",
-    "quadruped_walk",
-    "reacher_easy",
-    "reacher_hard",
-    "walker_run",
-    "walker_stand",
-    "walker_walk",
-)
+# The 20 DMC Vision tasks, in the paper's row order: the suite's own list (suites are defined once).
+PAPER_TASKS: tuple[str, ...] = DMC20
 
 # (first line, second line) of each column header; the second line is None for one-line headers.
 _LABELS: dict[str, tuple[str, str | None]] = {

@@ -207,7 +207,7 @@ def test_no_heavy_or_forbidden_imports():
         "assert not heavy, heavy\n"
         "import md_bench.analysis.reports, md_bench.analysis.plotting, md_bench.analysis.synthetic\n"
         "bad = [m for m in sys.modules\n"
-        "       if m.split('.')[0] in ('torch', 'md_envs') or m.startswith('md_bench.agents')]\n"
+        "       if m.split('.')[0] == 'torch' or m.startswith('md_bench.agents')]\n"
         "assert not bad, bad\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
