@@ -8,6 +8,7 @@ from torch import nn
 from md_bench.nn.decoders import CNNDecoder, DecoderConfig, MLPDecoder
 from md_bench.nn.encoders import CNNEncoder, EncoderConfig, MLPEncoder
 from md_bench.nn.layers import MLP, ChannelLayerNorm, Dense, LayerNorm, init_, output_linear
+from md_bench.nn.precision import autocast, to_compute_dtype
 from md_bench.nn.transforms import symlog
 
 
@@ -90,3 +91,15 @@ def test_mlp_encoder_symlogs_inputs_and_decoder_shape():
     x = torch.tensor([[100.0, -5.0, 0.5]])
     torch.testing.assert_close(enc(x), enc.net(symlog(x)))
     assert MLPDecoder(7, 3, DecoderConfig(mlp_units=16, mlp_layers=2))(torch.randn(4, 7)).shape == (4, 3)
+
+
+def test_precision_switch():
+    x = torch.randn(3)
+    assert to_compute_dtype(x) is x
+    with autocast(torch.device("cpu"), "bf16"):
+        assert to_compute_dtype(x).dtype == torch.bfloat16
+        assert nn.Linear(3, 2)(x).dtype == torch.bfloat16
+    with autocast(torch.device("cpu"), "fp32"):
+        assert nn.Linear(3, 2)(x).dtype == torch.float32
+    with pytest.raises(ValueError, match="allowed: fp32, bf16"):
+        autocast(torch.device("cpu"), "fp16")
