@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import statistics
 import subprocess
@@ -122,7 +123,8 @@ def main() -> None:
     precisions = args.precision.split(",")
     peak = {p: _matmul_gflops(p) for p in precisions}
     print(f"torch {torch.__version__}, {args.threads} threads, batch {args.batch} x {args.length}, "
-          f"{args.warmup} warm-up + 1 counted + {args.updates} timed updates")
+          f"{args.warmup} warm-up + 1 counted + {args.updates} timed updates; "
+          f"load average at start {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     print("matmul 2048^3: " + ", ".join(f"{p} {g:.0f} GFLOP/s" for p, g in peak.items()))
     header = (f"{'preset':7} {'prec':5} {'s/update':>9} {'min':>7} {'max':>7} {'params M':>9} {'TFLOP':>7} "
               f"{'GFLOP/s':>8} {'% fp32 mm':>9} {'peak GB':>8}")
@@ -137,6 +139,7 @@ def main() -> None:
             print(f"{preset:7} {precision:5} {r['seconds']:9.2f} {min(r['times']):7.2f} "
                   f"{max(r['times']):7.2f} {sum(r['params'].values()) / 1e6:9.2f} {r['flops'] / 1e12:7.3f} "
                   f"{gflops:8.0f} {share:9.0f} {r['peak_rss_gb']:8.2f}", flush=True)
+    print(f"load average at the end (1, 5, 15 min): {', '.join(f'{x:.2f}' for x in os.getloadavg())}")
     for preset in args.presets.split(","):
         r = results[preset, precisions[0]]
         print(f"\n{preset}: params " + ", ".join(f"{k} {v / 1e6:.2f} M" for k, v in r["params"].items()))

@@ -313,7 +313,7 @@ def train(cfg: ExperimentConfig, out: Path | None = None) -> RunResult:
     if run.exists():
         meta = run.read_meta()
         check_same_config(run.path, meta.get("config", {}), cfg)
-        if meta.get("status") == "done":
+        if meta.get("status") == "done" and cfg.run.steps <= meta.get("env_steps", 0):
             return RunResult(
                 run.path,
                 "done",

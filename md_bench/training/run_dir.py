@@ -137,7 +137,8 @@ class RunDir:
 
 
 #: Keys that may change when a run is resumed (they do not change what is computed).
-RESUMABLE_KEYS = ("run.progress", "run.device", "run.tensorboard")
+RESUMABLE_KEYS = ("run.progress", "run.device", "run.tensorboard", "run.steps")
+# ``run.steps`` may grow: a finished run asked for a larger budget continues from its final checkpoint.
 
 
 def default_run_dir(cfg: ExperimentConfig, root: Path = Path("results/runs")) -> Path:

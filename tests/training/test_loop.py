@@ -103,3 +103,13 @@ def test_non_finite_loss_marks_failed_and_keeps_the_last_checkpoint(tmp_path):
     assert meta["status"] == "failed" and "non-finite" in meta["error"]
     state = json.loads((out / "checkpoint" / "state.json").read_text())
     assert state["counters"]["env_steps"] == 500 and state["counters"]["updates"] < 1500
+
+
+def test_a_finished_run_given_a_larger_budget_continues(tmp_path):
+    train(_cfg(steps=800), tmp_path / "run")
+    longer = train(_cfg(steps=1200), tmp_path / "run")
+    assert longer.resumed_from == 800 and longer.env_steps == 1200
+    assert [int(r["step"]) for r in _rows(tmp_path / "run" / "eval.csv")] == [400, 800, 1200]
+    meta = RunDir(tmp_path / "run").read_meta()
+    assert meta["status"] == "done" and meta["budget"] == 1200 and meta["config"]["run"]["steps"] == 1200
+    assert train(_cfg(steps=1000), tmp_path / "run").message == "already finished; not rerun"
