@@ -6,10 +6,10 @@
 
 One update = world-model step on a random replay batch (64x64x3 uint8 images, 6-dim continuous actions)
 + 15-step imagination from all B x T posterior states + actor and critic steps. Each (preset, precision)
-runs in its own process (so the RSS high-water mark is its own): build, ``--warmup`` updates, one update
-under ``torch.utils.flop_counter.FlopCounterMode`` (FLOPs of matmuls and convolutions, forward and
-backward), then ``--updates`` timed updates (median reported). Every run uses the same seed and batch, so
-the losses after the same number of updates compare fp32 with bf16.
+runs in its own process (so the RSS high-water mark is its own): build, ``--warmup`` updates,
+``--updates`` timed updates (median reported), then one update under
+``torch.utils.flop_counter.FlopCounterMode`` (FLOPs of matmuls and convolutions, forward and backward).
+Every run uses the same seed and batch, so the losses after the timed updates compare fp32 with bf16.
 """
 
 from __future__ import annotations
@@ -78,19 +78,19 @@ def worker(preset: str, precision: str, updates: int, warmup: int, threads: int,
     for _ in range(warmup):
         agent.update(data)
     first = (time.perf_counter() - first) / max(warmup, 1)
-    counter = FlopCounterMode(display=False)
-    with counter:
-        agent.update(data)
     times, metrics = [], {}
     for _ in range(updates):
         start = time.perf_counter()
         metrics = agent.update(data)
         times.append(time.perf_counter() - start)
-    peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
+    peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux, before the FLOP count
+    counter = FlopCounterMode(display=False)
+    with counter:
+        agent.update(data)
     return {"preset": preset, "precision": precision, "threads": threads, "seconds": statistics.median(times),
             "times": times, "warmup_seconds": first, "flops": counter.get_total_flops(), "params": params,
             "peak_rss_gb": peak_kb / 2**20, "losses": {k: float(metrics[k]) for k in LOSSES if k in metrics},
-            "updates_done": warmup + 1 + updates}
+            "updates_done": warmup + updates}
 
 
 def _run_worker(args: argparse.Namespace, preset: str, precision: str) -> dict[str, Any]:
@@ -107,7 +107,7 @@ def main() -> None:
     parser.add_argument("--presets", default="small,paper", help="comma-separated: tiny, small, paper")
     parser.add_argument("--precision", default="fp32,bf16", help="comma-separated: fp32, bf16")
     parser.add_argument("--updates", type=int, default=3, help="timed updates per run (median reported)")
-    parser.add_argument("--warmup", type=int, default=1, help="untimed updates before the FLOP count")
+    parser.add_argument("--warmup", type=int, default=1, help="untimed updates before the timed ones")
     parser.add_argument("--threads", type=int, default=2, help="torch.set_num_threads")
     parser.add_argument("--batch", type=int, default=16)
     parser.add_argument("--length", type=int, default=64)
@@ -123,7 +123,7 @@ def main() -> None:
     precisions = args.precision.split(",")
     peak = {p: _matmul_gflops(p) for p in precisions}
     print(f"torch {torch.__version__}, {args.threads} threads, batch {args.batch} x {args.length}, "
-          f"{args.warmup} warm-up + 1 counted + {args.updates} timed updates; "
+          f"{args.warmup} warm-up + {args.updates} timed updates + 1 counted; "
           f"load average at start {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     print("matmul 2048^3: " + ", ".join(f"{p} {g:.0f} GFLOP/s" for p, g in peak.items()))
     header = (f"{'preset':7} {'prec':5} {'s/update':>9} {'min':>7} {'max':>7} {'params M':>9} {'TFLOP':>7} "
