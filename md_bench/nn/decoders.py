@@ -12,7 +12,7 @@ import torch
 from torch import nn
 
 from md_bench.nn.encoders import conv_padding
-from md_bench.nn.layers import MLP, ChannelLayerNorm, activation, init_, output_linear
+from md_bench.nn.layers import MLP, conv_block, init_, output_linear
 
 __all__ = ["CNNDecoder", "DecoderConfig", "MLPDecoder"]
 
@@ -54,8 +54,7 @@ class CNNDecoder(nn.Module):
             if last:
                 layers.append(init_(conv, dist="uniform", scale=cfg.outscale))
             else:
-                layers += [init_(conv), ChannelLayerNorm(out_ch) if cfg.norm == "layer" else nn.Identity(),
-                           activation(cfg.act)]
+                layers += conv_block(conv, out_ch, cfg.norm, cfg.act)
             in_ch = out_ch
         self.net = nn.Sequential(*layers).to(memory_format=torch.channels_last)
         self.shape = shape

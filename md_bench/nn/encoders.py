@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from md_bench.nn.layers import MLP, ChannelLayerNorm, activation, init_
+from md_bench.nn.layers import MLP, conv_block
 from md_bench.nn.transforms import symlog
 
 __all__ = ["CNNEncoder", "EncoderConfig", "MLPEncoder", "conv_padding"]
@@ -57,8 +57,7 @@ class CNNEncoder(nn.Module):
             out_ch = cfg.cnn_depth * 2**i
             conv = nn.Conv2d(in_ch, out_ch, kernel, stride=2, padding=conv_padding(kernel, cfg.cnn_padding),
                              bias=cfg.norm == "none")
-            layers += [init_(conv), ChannelLayerNorm(out_ch) if cfg.norm == "layer" else nn.Identity(),
-                       activation(cfg.act)]
+            layers += conv_block(conv, out_ch, cfg.norm, cfg.act)
             in_ch = out_ch
         self.net = nn.Sequential(*layers).to(memory_format=torch.channels_last)
         self.shape = shape

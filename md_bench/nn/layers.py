@@ -14,6 +14,7 @@ import torch.nn.functional as F
 from torch import nn
 
 __all__ = [
+    "conv_block",
     "ChannelLayerNorm",
     "Dense",
     "LayerNorm",
@@ -122,6 +123,14 @@ class MLP(nn.Sequential):
         dims = [in_dim] + [units] * layers
         super().__init__(*[Dense(a, b, norm, act, eps) for a, b in zip(dims[:-1], dims[1:], strict=True)])
         self.out_dim = dims[-1]
+
+
+def conv_block(conv: nn.Module, channels: int, norm: str, act: str) -> list[nn.Module]:
+    """A hidden conv (or transposed conv) layer: initialised conv, channel LayerNorm (or none), activation.
+
+    Shared by the CNN encoder and decoder so both stacks build their hidden layers the same way.
+    """
+    return [init_(conv), ChannelLayerNorm(channels) if norm == "layer" else nn.Identity(), activation(act)]
 
 
 def output_linear(in_dim: int, out_dim: int, outscale: float = 1.0) -> nn.Linear:
