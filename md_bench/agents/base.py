@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple, Protocol
 
+import numpy as np
 import torch
 
 from md_bench.nn.rssm import LatentState
 
-__all__ = ["Agent", "PolicyState"]
+__all__ = ["Agent", "PolicyState", "decoded_starts"]
 
 
 class PolicyState(NamedTuple):
@@ -36,3 +37,18 @@ class Agent(Protocol):
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> Any:
         """Restore :meth:`state_dict` exactly."""
+
+
+@torch.no_grad()
+def decoded_starts(wm: Any, start: LatentState, generated: torch.Tensor, n: int) -> dict[str, np.ndarray]:
+    """The decoded observations of ``n`` evenly spaced imagination starts [N] and whether each was generated.
+
+    Images come back as uint8 [n, H, W, C]; vectors as float32 [n, D] (for the Three-Ring state obs the
+    first two entries are the ball's position scaled to [-1, 1], which the case study plots).
+    """
+    index = torch.linspace(0, start.deter.shape[0] - 1, min(n, start.deter.shape[0]),
+                           device=start.deter.device).long()
+    obs = wm.decode(start.map(lambda x: x[index])).pred().float()
+    if wm.is_image:
+        obs = ((obs + 0.5) * 255.0).clamp(0, 255).to(torch.uint8)
+    return {"obs": obs.cpu().numpy(), "generated": generated[index].bool().cpu().numpy()}

@@ -22,7 +22,7 @@ from md_bench.nn.precision import PRECISIONS, autocast
 from md_bench.nn.rssm import LatentState
 from md_bench.nn.world_model import WorldModel, WorldModelConfig
 
-from .base import PolicyState
+from .base import PolicyState, decoded_starts
 
 __all__ = ["PRESETS", "DreamerV3", "DreamerV3Config"]
 
@@ -147,10 +147,16 @@ class DreamerV3(nn.Module):
         metrics["grad_norm/world_model"] = self.wm_opt.step(out.loss)
         start = out.post.detach().map(lambda x: x.flatten(0, 1))
         start_cont = 1.0 - batch["is_terminal"].float().flatten()
+        self._starts = start
         _, ac_metrics = self.ac.update(self.wm, start, start_cont, {"extr": self._task_reward})
         metrics.update(ac_metrics)
         self.updates += 1
         return metrics
+
+    def imagination_starts(self, n: int) -> dict[str, Any]:
+        """Decoded observations of ``n`` of the last update's imagination starts (all replayed here)."""
+        start = self._starts
+        return decoded_starts(self.wm, start, torch.zeros(start.deter.shape[0], dtype=torch.bool), n)
 
     def _task_reward(self, traj: Trajectory) -> torch.Tensor:
         """The reward head's prediction at s_1..s_H: the reward of each imagined transition."""

@@ -60,6 +60,8 @@ class RunConfig:
     eval_episodes: int = 10
     checkpoint_every: int = 50_000  # env steps between checkpoints (one is also written at the end)
     log_every: int = 100  # updates between metrics.jsonl rows
+    starts_every: int = 0  # updates between snapshots of decoded imagination starts (starts/*.npz); 0 = off
+    starts_sample: int = 256  # imagination starts per snapshot
     tensorboard: bool = True
     progress: bool = True  # progress bar on stderr
 

@@ -7,7 +7,7 @@ reset consumes no env step. Each env instance gets its own seed, derived from th
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import gymnasium as gym
 import numpy as np
@@ -30,11 +30,16 @@ class Rows:
 
 @dataclass
 class Episode:
-    """A finished episode: its return and length in env steps (frames after action repeat)."""
+    """A finished episode: its return, length in env steps (frames after action repeat) and the env's stats.
+
+    ``stats`` is the final step's ``info["episode_stats"]`` (a flat dict of numbers) when the env gives one,
+    e.g. the Three-Ring env's ring reached and first-reach steps.
+    """
 
     env_index: int
     ret: float
     length: int
+    stats: dict = field(default_factory=dict)
 
 
 class EnvPool:
@@ -81,14 +86,15 @@ class EnvPool:
                 out.obs[i] = env.reset()[0]
                 out.is_first[i] = True
                 continue
-            obs, reward, terminated, truncated, _ = env.step(actions[i])
+            obs, reward, terminated, truncated, info = env.step(actions[i])
             frames += self.action_repeat
             out.obs[i], out.reward[i] = obs, reward
             out.is_last[i], out.is_terminal[i] = terminated or truncated, terminated
             self._returns[i] += reward
             self._lengths[i] += self.action_repeat
             if out.is_last[i]:
-                episodes.append(Episode(i, float(self._returns[i]), int(self._lengths[i])))
+                stats = dict(info.get("episode_stats", {}))
+                episodes.append(Episode(i, float(self._returns[i]), int(self._lengths[i]), stats))
                 self._returns[i], self._lengths[i] = 0.0, 0
         self.rows = out
         return out, frames, episodes

@@ -35,6 +35,7 @@ from md_bench.training.run_dir import (
     RunDir,
     check_same_config,
     default_run_dir,
+    save_npz_atomic,
     suite_and_task,
 )
 
@@ -248,6 +249,9 @@ class _Trainer:
                 self.logs["scores.csv"].write(
                     {"step": c.env_steps, "return": episode.ret, "length": episode.length}
                 )
+                self.logs["episodes.jsonl"].write(
+                    {"step": c.env_steps, "return": episode.ret, "length": episode.length, **episode.stats}
+                )
                 self.scalar("train/episode_return", episode.ret)
             while c.updates < self.updates_owed():
                 self.update()
@@ -278,6 +282,8 @@ class _Trainer:
             )
         for k, v in metrics.items():
             self.metric_sums.setdefault(k, []).append(v.detach().float())
+        if cfg.run.starts_every and c.updates % cfg.run.starts_every == 0:
+            self.snapshot_starts()
         if c.updates % cfg.run.log_every == 0:
             row = {k: float(torch.stack(v).mean()) for k, v in self.metric_sums.items()}
             self.metric_sums.clear()
@@ -285,6 +291,16 @@ class _Trainer:
                 self.scalar(k, v)
             row.update(step=c.env_steps, updates=c.updates, wall_time=time.time())
             self.logs["metrics.jsonl"].write(row)
+
+    def snapshot_starts(self) -> None:
+        """Save decoded imagination starts of the last update (for plots of where imagination starts)."""
+        sample = getattr(self.agent, "imagination_starts", None)
+        if sample is None:
+            return
+        arrays = sample(self.cfg.run.starts_sample)
+        c = self.counters
+        save_npz_atomic(self.run.path / "starts" / f"update_{c.updates:08d}.npz",
+                        env_step=np.int64(c.env_steps), updates=np.int64(c.updates), **arrays)
 
     def evaluate(self) -> None:
         cfg, c = self.cfg, self.counters

@@ -23,6 +23,8 @@ import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 import md_envs
 from md_bench.config import diff, flatten
 from md_bench.errors import UserError
@@ -36,6 +38,7 @@ __all__ = [
     "AppendLog",
     "RunDir",
     "atomic_write_text",
+    "save_npz_atomic",
     "check_same_config",
     "default_run_dir",
     "suite_and_task",
@@ -46,6 +49,7 @@ LOGS: dict[str, tuple[str, ...] | None] = {
     "eval.csv": ("step", "return", "episodes"),
     "scores.csv": ("step", "return", "length"),
     "metrics.jsonl": None,
+    "episodes.jsonl": None,  # one row per training episode: step, return, length and the env's episode_stats
 }
 
 
@@ -57,6 +61,15 @@ def atomic_write_text(path: Path, text: str) -> None:
         handle.write(text)
         handle.flush()
         os.fsync(handle.fileno())
+    os.replace(tmp, path)
+
+
+def save_npz_atomic(path: Path, **arrays: Any) -> None:
+    """``np.savez`` to ``path`` through a temporary file and a rename (no torn files after a kill)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with os.fdopen(fd, "wb") as handle:
+        np.savez(handle, **arrays)
     os.replace(tmp, path)
 
 

@@ -157,7 +157,14 @@ class ThreeRingEnv(gymnasium.Env):
         if self._first_reach[ring - 1] < 0:
             self._first_reach[ring - 1] = self._t
         truncated = self._t >= self.episode_length
-        return self._observe(), self.rewards[ring - 1], False, truncated, self._info()
+        info = self._info()
+        if truncated:  # per-episode figures the training loop logs to episodes.jsonl
+            info["episode_stats"] = {
+                "ring_max": int(np.max(np.nonzero(self._first_reach >= 0)[0]) + 1),
+                "ring2_step": int(self._first_reach[1]),
+                "ring3_step": int(self._first_reach[2]),
+            }
+        return self._observe(), self.rewards[ring - 1], False, truncated, info
 
     def render(self) -> np.ndarray | None:
         """The current top view at 256 x 256 for ``render_mode="rgb_array"``; None without a render mode."""
