@@ -3,14 +3,25 @@
 from __future__ import annotations
 
 from md_bench.agents.base import Agent, PolicyState
+from md_bench.agents.dreamerv2 import DreamerV2, DreamerV2Config
 from md_bench.agents.dreamerv3 import DreamerV3, DreamerV3Config
+from md_bench.agents.mind_dreamer import VARIANTS, MindDreamer, MindDreamerConfig, variant_config
+from md_bench.agents.plan2explore import Plan2Explore, Plan2ExploreConfig
 from md_bench.errors import UserError
 
-__all__ = ["ALGOS", "Agent", "DreamerV3", "DreamerV3Config", "PolicyState", "get"]
+__all__ = [
+    "ALGOS", "Agent", "DreamerV3", "DreamerV3Config", "MindDreamer", "MindDreamerConfig", "PolicyState",
+    "get",
+]
 
 _REGISTRY: dict[str, tuple[type, type]] = {
     "dreamerv3": (DreamerV3, DreamerV3Config),
+    "dreamerv2": (DreamerV2, DreamerV2Config),
+    "plan2explore": (Plan2Explore, Plan2ExploreConfig),
 }
+# Mind Dreamer and its variants (horizons md_h5/10/15, ablations md_no_rvf/ruf/mf): one agent, other presets.
+_REGISTRY.update({name: (MindDreamer, variant_config(name, **changes) if changes else MindDreamerConfig)
+                  for name, changes in VARIANTS.items()})
 ALGOS = tuple(_REGISTRY)
 
 

@@ -20,7 +20,7 @@ from md_bench.nn.heads import HEAD_DISTS
 from md_bench.nn.optim import Optimizer
 from md_bench.nn.precision import PRECISIONS, autocast
 from md_bench.nn.rssm import LatentState
-from md_bench.nn.world_model import WorldModel, WorldModelConfig
+from md_bench.nn.world_model import WorldModel, WorldModelConfig, WorldModelOutput
 
 from .base import PolicyState, decoded_starts
 
@@ -141,22 +141,33 @@ class DreamerV3(nn.Module):
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """World-model step, then actor and critic steps in imagination from all B x T posterior states."""
-        with autocast(self.device, self.cfg.precision):
-            out = self.wm.loss(batch)
-        metrics = dict(out.metrics)
-        metrics["grad_norm/world_model"] = self.wm_opt.step(out.loss)
+        out, metrics = self.world_model_step(batch)
         start = out.post.detach().map(lambda x: x.flatten(0, 1))
         start_cont = 1.0 - batch["is_terminal"].float().flatten()
-        self._starts = start
-        _, ac_metrics = self.ac.update(self.wm, start, start_cont, {"extr": self._task_reward})
+        _, ac_metrics = self.policy_step(start, start_cont, torch.zeros_like(start_cont, dtype=torch.bool))
         metrics.update(ac_metrics)
         self.updates += 1
         return metrics
 
+    def world_model_step(self, batch: dict[str, torch.Tensor],
+                         learn: bool = True) -> tuple[WorldModelOutput, dict[str, torch.Tensor]]:
+        """The world-model loss on a replay batch and (when ``learn``) one optimiser step on it."""
+        with autocast(self.device, self.cfg.precision), torch.set_grad_enabled(learn):
+            out = self.wm.loss(batch)
+        metrics = dict(out.metrics)
+        if learn:
+            metrics["grad_norm/world_model"] = self.wm_opt.step(out.loss)
+        return out, metrics
+
+    def policy_step(self, start: LatentState, start_cont: torch.Tensor,
+                    generated: torch.Tensor) -> tuple[Trajectory, dict[str, torch.Tensor]]:
+        """An actor and a critic step imagining from ``start`` [N]; ``generated`` marks generated starts."""
+        self._starts, self._generated = start, generated
+        return self.ac.update(self.wm, start, start_cont, {"extr": self._task_reward})
+
     def imagination_starts(self, n: int) -> dict[str, Any]:
-        """Decoded observations of ``n`` of the last update's imagination starts (all replayed here)."""
-        start = self._starts
-        return decoded_starts(self.wm, start, torch.zeros(start.deter.shape[0], dtype=torch.bool), n)
+        """Decoded observations of ``n`` of the last update's imagination starts and which were generated."""
+        return decoded_starts(self.wm, self._starts, self._generated, n)
 
     def _task_reward(self, traj: Trajectory) -> torch.Tensor:
         """The reward head's prediction at s_1..s_H: the reward of each imagined transition."""

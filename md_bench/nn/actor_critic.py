@@ -16,7 +16,7 @@ from typing import Any, NamedTuple, Protocol
 import torch
 from torch import nn
 
-from md_bench.nn.distributions import Distribution, Gaussian, OneHotCategorical
+from md_bench.nn.distributions import Distribution, Gaussian, OneHotCategorical, TruncatedNormal
 from md_bench.nn.heads import Head, HeadConfig
 from md_bench.nn.layers import MLP, output_linear
 from md_bench.nn.normalizers import PercentileNormalizer
@@ -27,6 +27,7 @@ from md_bench.nn.rssm import LatentState, Policy
 
 __all__ = [
     "Actor", "ActorConfig", "ActorCritic", "ActorCriticConfig", "ImagineModel", "RewardFn", "Trajectory",
+    "critic_terms", "ema_",
 ]
 
 
@@ -63,8 +64,10 @@ class ActorConfig:
     norm: str = "layer"  # "layer" (V3) or "none" (V2)
     act: str = "silu"  # "silu" (V3) or "elu" (V2)
     outscale: float = 1.0  # init scale of the output layer
-    min_std: float = 0.1  # continuous actions: sigma = (max_std - min_std) * sigmoid(raw + 2) + min_std
-    max_std: float = 1.0  # upper end of sigma
+    dist: str = "normal"  # Box actions: "normal" Normal(tanh mu, sigma) (V3); "trunc_normal" on [-1, 1] (V2)
+    min_std: float = 0.1  # normal: sigma = (max_std - min_std) sigmoid(raw + 2) + min_std; trunc_normal:
+    # sigma = 2 sigmoid(raw / 2) + min_std (V2's "sigmoid2", max_std unused)
+    max_std: float = 1.0  # upper end of sigma (normal)
     unimix: float = 0.01  # uniform mixture of the discrete actor (V3: 1%)
     entropy: float = 3e-4  # entropy bonus eta (V3 Eq. 11)
     grad_cont: str = "backprop"  # Box actions: "backprop" through the dynamics (V3-23) or "reinforce" (V3-24)
@@ -99,7 +102,10 @@ class ActorCriticConfig:
 
 
 class Actor(nn.Module):
-    """Features -> action distribution: Normal(tanh mu, sigma) for Box spaces, unimix one-hot for Discrete."""
+    """Features -> action distribution: Normal(tanh mu, sigma) for Box spaces, unimix one-hot for Discrete.
+
+    ``ActorConfig.dist="trunc_normal"`` gives DreamerV2's TruncNormal(tanh mu, sigma) on [-1, 1] instead.
+    """
 
     def __init__(self, feat_dim: int, action_dim: int, discrete: bool, cfg: ActorConfig):
         super().__init__()
@@ -116,6 +122,9 @@ class Actor(nn.Module):
         if self.discrete:
             return OneHotCategorical(raw, unimix=self.cfg.unimix)
         mean, std = raw.float().chunk(2, -1)
+        if self.cfg.dist == "trunc_normal":  # V2 (Hafner et al. 2021), DMC actor
+            std = 2.0 * torch.sigmoid(std / 2.0) + self.cfg.min_std
+            return TruncatedNormal(torch.tanh(mean), std, -1.0, 1.0, event_ndims=1)
         std = (self.cfg.max_std - self.cfg.min_std) * torch.sigmoid(std + 2.0) + self.cfg.min_std
         return Gaussian(torch.tanh(mean), std, event_ndims=1)
 
@@ -220,33 +229,13 @@ class ActorCritic(nn.Module):
     def _critic_terms(self, key: str, traj: Trajectory, reward: torch.Tensor,
                       weight: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
         """(advantage [H, N] normalised, critic loss, metrics) of one reward stream (V3 Eq. 7-10)."""
-        cfg = self.cfg
-        critic, slow = self.critics[key], self.slow_critics[key]
-        horizon = cfg.horizon
-        assert reward.shape == traj.cont[1:].shape, f"reward {reward.shape} != [H, N] {traj.cont[1:].shape}"
-        logits = critic.raw(traj.feat)  # one pass serves the bootstrap and the critic loss
-        value = critic.dist(logits).pred()
-        boot = slow(traj.feat).pred() if cfg.slow_target else value
-        ret = lambda_return(reward.float(), boot, traj.cont[1:], cfg.discount, cfg.lam)
-        if cfg.retnorm == "percentile":
-            _, scale = self.normalizers[key](ret)
-        else:
-            scale = torch.ones((), device=ret.device)
-        adv = (ret - boot[:horizon]) / scale
-        dist = critic.dist(logits[:horizon])
-        with torch.no_grad():
-            slow_pred = slow(traj.feat[:horizon].detach()).pred()
-        loss = dist.loss(ret.detach()) + cfg.slowreg * dist.loss(slow_pred)
-        loss = (loss * weight).mean()
-        metrics = {"return/scale": scale.detach(), "return/mean": ret.detach().mean(),
-                   "value/mean": value.detach().mean(), "reward/imagined": reward.detach().float().mean()}
-        return adv, loss, metrics
+        norm = self.normalizers[key] if self.cfg.retnorm == "percentile" else None
+        return critic_terms(self.critics[key], self.slow_critics[key], norm, traj, reward, weight,
+                            self.cfg.discount, self.cfg)
 
-    @torch.no_grad()
     def _update_slow(self) -> None:
         for key, critic in self.critics.items():
-            for slow_p, p in zip(self.slow_critics[key].parameters(), critic.parameters(), strict=True):
-                slow_p.lerp_(p, self.cfg.slow_fraction)
+            ema_(self.slow_critics[key], critic, self.cfg.slow_fraction)
 
     def get_extra_state(self) -> dict[str, Any]:
         """Optimisers and the update counter travel inside the module's state_dict."""
@@ -258,3 +247,37 @@ class ActorCritic(nn.Module):
         self.updates = state["updates"]
         self.actor_opt.load_state_dict(state["actor_opt"])
         self.critic_opt.load_state_dict(state["critic_opt"])
+
+
+def critic_terms(critic: Head, slow: Head, normalizer: PercentileNormalizer | None, traj: Trajectory,
+                 reward: torch.Tensor, weight: torch.Tensor, discount: float,
+                 cfg: ActorCriticConfig) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
+    """(advantage [H, N], critic loss, metrics) of a critic learned by lambda-returns (V3 Eq. 7-10).
+
+    ``discount`` is the critic's own: gamma for values, gamma^2 for Mind Dreamer's uncertainty function U.
+    The advantage is divided by the normaliser's scale (``None``: no normalisation, V2). ``cfg`` gives the
+    lambda, the bootstrap source (online or slow critic) and the slow-critic regulariser weight.
+    """
+    horizon = reward.shape[0]
+    assert reward.shape == traj.cont[1:].shape, f"reward {reward.shape} != [H, N] {traj.cont[1:].shape}"
+    logits = critic.raw(traj.feat)  # one pass serves the bootstrap and the critic loss
+    value = critic.dist(logits).pred()
+    boot = slow(traj.feat).pred() if cfg.slow_target else value
+    ret = lambda_return(reward.float(), boot, traj.cont[1:], discount, cfg.lam)
+    scale = normalizer(ret)[1] if normalizer is not None else torch.ones((), device=ret.device)
+    adv = (ret - boot[:horizon]) / scale
+    dist = critic.dist(logits[:horizon])
+    with torch.no_grad():
+        slow_pred = slow(traj.feat[:horizon].detach()).pred()
+    loss = dist.loss(ret.detach()) + cfg.slowreg * dist.loss(slow_pred)
+    loss = (loss * weight).mean()
+    metrics = {"return/scale": scale.detach(), "return/mean": ret.detach().mean(),
+               "value/mean": value.detach().mean(), "reward/imagined": reward.detach().float().mean()}
+    return adv, loss, metrics
+
+
+@torch.no_grad()
+def ema_(slow: nn.Module, online: nn.Module, fraction: float) -> None:
+    """Move ``slow`` towards ``online``: slow += fraction * (online - slow); fraction 1 is a hard copy."""
+    for slow_p, p in zip(slow.parameters(), online.parameters(), strict=True):
+        slow_p.lerp_(p, fraction)

@@ -183,6 +183,10 @@ class RSSM(nn.Module):
         dist = self._dist(self.obs_logits(self.obs_act(self.obs_norm(x))))
         return LatentState(deter, dist.sample(), dist.logits)
 
+    def posterior(self, deter: torch.Tensor, embed: torch.Tensor) -> LatentState:
+        """q(z | h, e) for a given deterministic state and embedding (e.g. re-encoding a decoded state)."""
+        return self._posterior(deter, self.obs_embed(embed))
+
     def obs_step(self, prev: LatentState, prev_action: torch.Tensor, embed: torch.Tensor,
                  is_first: torch.Tensor) -> tuple[LatentState, LatentState]:
         """(posterior, prior) at one step for a batch [N]; resets to the initial state where ``is_first``."""

@@ -1,0 +1,372 @@
+"""Mind Dreamer (MD): DreamerV3 plus Active Causal Intervention (paper Sec. 3, Algorithm 1, App. B.6).
+
+One update is DreamerV3's world-model step, then the pieces MD adds, in Algorithm 1's order:
+
+1. the epistemic head learns the per-step RSSM KL I of the replay batch (the shock of observing o_t);
+2. the generator G(s, eps) makes a state s' from each of ``anchors`` replayed posteriors and is trained
+   with a contrastive loss whose energy is Psi(s, s') = eta V_RVF(s, s') + beta V_RUF(s, s') (the slow
+   relay targets), plus the manifold constraint L_mf (prior entropy after s', cycle KL through the decoder);
+3. DreamerV3's actor-critic step imagines from the batch's posteriors with a fraction of them replaced by
+   generated states; U(s), the critic of I with discount gamma^2, learns on that same imagination;
+4. the relay functions learn by k-horizon hindsight relabelling of the replay batch, bootstrapping from the
+   slow value critic and the slow U; their slow copies move every ``target_every`` updates.
+
+Choices the paper leaves open are fields of :class:`MDConfig` (docs/mind_dreamer.md lists them).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+import torch
+
+from md_bench.errors import UserError
+from md_bench.nn.actor_critic import Trajectory, critic_terms, ema_
+from md_bench.nn.contrastive import hinge, weighted_info_nce
+from md_bench.nn.generator import Generator, GeneratorConfig
+from md_bench.nn.heads import Head, HeadConfig
+from md_bench.nn.optim import OptimConfig, Optimizer
+from md_bench.nn.pools import ElitePool, FifoPool
+from md_bench.nn.precision import autocast
+from md_bench.nn.relay import PairHead, hindsight_pairs, relay_targets
+from md_bench.nn.rssm import LatentState
+
+from .dreamerv3 import DreamerV3, DreamerV3Config
+
+__all__ = ["VARIANTS", "MDConfig", "MindDreamer", "MindDreamerConfig", "variant_config"]
+
+POOLS = ("replay", "generated", "cross", "elite")
+
+
+def _relay_optim() -> OptimConfig:
+    return OptimConfig(lr=3e-5, eps=1e-5, clip=100.0)  # as the critics (regression to bootstrapped targets)
+
+
+@dataclass
+class MDConfig:
+    """What Mind Dreamer adds to DreamerV3 (the paper's "Mind Dreamer Specific" table and our choices)."""
+
+    generator: GeneratorConfig = field(default_factory=GeneratorConfig)  # G(s, eps): 2 + 2 MLP layers
+    relay: HeadConfig = field(default_factory=HeadConfig)  # V_RVF and V_RUF networks on [feat(s), feat(s')]
+    uncertainty: HeadConfig = field(default_factory=HeadConfig)  # U(s), the gamma^2 critic of I
+    epistemic: HeadConfig = field(default_factory=HeadConfig)  # I from a state (no KL in imagination)
+    k: int = 15  # hindsight horizon of the relay functions (md_h5 / md_h10 / md_h15)
+    eta: float = 1.0  # weight of V_RVF in Psi (0: the "without RVF" ablation; the RVF is then not trained)
+    beta: float = 1.0  # weight of V_RUF in Psi (0: "without RUF"; RUF, U and the epistemic head not trained)
+    contrast: str = "infonce"  # "infonce" (Sec. 3.5) or "hinge" (Algorithm 1's margin surrogate)
+    temperature: float = 0.1  # InfoNCE temperature
+    contrast_scale: float = 1.0  # InfoNCE scale
+    margin: float = 1.0  # hinge margin m (our choice; the paper gives none)
+    score_norm: str = "none"  # "none", or "replay_std": divide Psi by the std of the replay negatives' Psi
+    weight_replay: float = 1.0  # InfoNCE weight of replayed-state negatives
+    weight_generated: float = 0.4  # ... of the batch's other generated states
+    weight_cross: float = 0.2  # ... of generated states from earlier batches
+    weight_elite: float = 1.2  # ... of the elite pool (best generated states so far)
+    neg_replay: int = 32  # negatives per anchor drawn from each pool (our choice)
+    neg_generated: int = 16
+    neg_cross: int = 16
+    neg_elite: int = 16
+    cross_pool: int = 1024  # size of the cross-batch pool (FIFO)
+    elite_pool: int = 256  # size of the elite pool (best Psi)
+    cycle_scale: float = 0.1  # L_mf cycle consistency KL[Enc(Dec(s')) || s']
+    dyn_scale: float = 0.01  # L_mf dynamics coherence: entropy of p(z | s', a ~ pi)
+    anchors: int = 256  # generator batch: replayed anchors per update (our choice)
+    gen_fraction: float = 0.5  # share of imagination starts replaced by generated states (our choice)
+    relay_pairs: int = 1024  # hindsight pairs per relay update (our choice)
+    target_every: int = 100  # updates between relay target EMA steps
+    target_fraction: float = 0.05  # EMA fraction of the relay targets
+    wm_every: int = 1  # world-model steps once every this many updates (1: as DreamerV3, a fair comparison)
+    gen_every: int = 1  # generator steps once every this many updates
+    relay_optim: OptimConfig = field(default_factory=_relay_optim)  # RVF and RUF
+    critic_optim: OptimConfig = field(default_factory=_relay_optim)  # U and the epistemic head
+
+
+_CHOICES = {"contrast": ("infonce", "hinge"), "score_norm": ("none", "replay_std")}
+
+
+@dataclass
+class MindDreamerConfig(DreamerV3Config):
+    """DreamerV3's config plus the ``md`` block."""
+
+    md: MDConfig = field(default_factory=MDConfig)
+
+    def validate(self) -> None:
+        """DreamerV3's checks plus MD's allowed values and ranges."""
+        super().validate()
+        md = self.md
+        for name, allowed in _CHOICES.items():
+            if getattr(md, name) not in allowed:
+                raise UserError(f"agent.md.{name}={getattr(md, name)!r} is not allowed; "
+                                f"choose one of: {', '.join(allowed)}")
+        if md.k < 1 or md.anchors < 1 or md.relay_pairs < 1 or md.wm_every < 1 or md.gen_every < 1:
+            raise UserError("agent.md.k, anchors, relay_pairs, wm_every and gen_every must be at least 1")
+        if not 0.0 <= md.gen_fraction <= 1.0 or not 0.0 < md.target_fraction <= 1.0:
+            raise UserError("agent.md.gen_fraction must be in [0, 1] and target_fraction in (0, 1]")
+        if md.temperature <= 0 or md.target_every < 1 or md.cross_pool < 1 or md.elite_pool < 1:
+            raise UserError("agent.md.temperature must be > 0; target_every, cross_pool, elite_pool >= 1")
+        weights = [md.weight_replay, md.weight_generated, md.weight_cross, md.weight_elite]
+        if min(weights) <= 0 or min(md.neg_replay, md.neg_generated, md.neg_cross, md.neg_elite) < 0:
+            raise UserError("agent.md.weight_* must be > 0 and neg_* >= 0")
+
+    @classmethod
+    def preset(cls, name: str) -> MindDreamerConfig:
+        """DreamerV3's preset with MD's networks sized alike (``tiny``: 64 units, small pools)."""
+        cfg = super().preset(name)
+        md, ac = cfg.md, cfg.actor_critic
+        size = dict(units=ac.critic.units, layers=ac.critic.layers)
+        md.relay = dataclasses.replace(md.relay, **size)
+        md.uncertainty = dataclasses.replace(md.uncertainty, **size)
+        md.epistemic = dataclasses.replace(md.epistemic, **size)
+        md.generator = dataclasses.replace(md.generator, units=cfg.world_model.rssm.hidden)
+        if name == "tiny":
+            md.generator = dataclasses.replace(md.generator, units=64, noise=8)
+            md.anchors, md.relay_pairs, md.cross_pool, md.elite_pool = 64, 256, 256, 64
+            md.neg_replay, md.neg_generated, md.neg_cross, md.neg_elite = 16, 8, 8, 8
+        cfg.validate()
+        return cfg
+
+
+def variant_config(name: str, **changes: Any) -> type[MindDreamerConfig]:
+    """A config class whose presets set ``changes`` in the ``md`` block (the paper's variants, ablations)."""
+
+    def preset(cls: type[MindDreamerConfig], preset_name: str) -> MindDreamerConfig:
+        cfg = MindDreamerConfig.preset.__func__(cls, preset_name)  # type: ignore[attr-defined]
+        cfg.md = dataclasses.replace(cfg.md, **changes)
+        cfg.validate()
+        return cfg
+
+    doc = f"Mind Dreamer variant {name!r}: md.{', md.'.join(f'{k}={v}' for k, v in changes.items())}."
+    return type(f"MindDreamerConfig_{name}", (MindDreamerConfig,), {"preset": classmethod(preset),
+                                                                     "__doc__": doc})
+
+
+VARIANTS: dict[str, dict[str, Any]] = {
+    "md": {},
+    "md_h5": {"k": 5},
+    "md_h10": {"k": 10},
+    "md_h15": {"k": 15},
+    "md_no_rvf": {"eta": 0.0},
+    "md_no_ruf": {"beta": 0.0},
+    "md_no_mf": {"cycle_scale": 0.0, "dyn_scale": 0.0},
+}
+
+
+class MindDreamer(DreamerV3):
+    """The Mind Dreamer agent: DreamerV3's networks and learners plus G, RVF, RUF, U and the pools."""
+
+    def __init__(self, cfg: MindDreamerConfig, obs_space: Any, act_space: Any, device: torch.device | str):
+        super().__init__(cfg, obs_space, act_space, device)
+        md, rssm, feat = cfg.md, self.wm.rssm, self.wm.feat_dim
+        self.generator = Generator(rssm.deter_dim, rssm.cfg.stoch, rssm.cfg.classes, md.generator)
+        self.rvf, self.ruf = PairHead(feat, md.relay), PairHead(feat, md.relay)
+        self.rvf_target = copy.deepcopy(self.rvf).requires_grad_(False)
+        self.ruf_target = copy.deepcopy(self.ruf).requires_grad_(False)
+        self.uncertainty = Head(feat, md.uncertainty)
+        self.uncertainty_slow = copy.deepcopy(self.uncertainty).requires_grad_(False)
+        self.epistemic = Head(feat, md.epistemic)
+        self.cross_pool, self.elite_pool = FifoPool(md.cross_pool, feat), ElitePool(md.elite_pool, feat)
+        self.to(self.device)
+        self.gen_opt = Optimizer(self.generator.parameters(), md.generator.optim)
+        self.relay_opt = Optimizer([*self.rvf.parameters(), *self.ruf.parameters()], md.relay_optim)
+        self.uncertainty_opt = Optimizer(self.uncertainty.parameters(), md.critic_optim)
+        self.epistemic_opt = Optimizer(self.epistemic.parameters(), md.critic_optim)
+        weights = [md.weight_replay, md.weight_generated, md.weight_cross, md.weight_elite]  # order: POOLS
+        self.register_buffer("_pool_weights", torch.tensor(weights, device=self.device), persistent=False)
+
+    # --- the update -------------------------------------------------------------------------------------
+
+    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """Algorithm 1: world model, generator, policy (+ U) from generated starts, relay functions."""
+        md = self.cfg.md
+        out, metrics = self.world_model_step(batch, learn=self.updates % md.wm_every == 0)
+        post = out.post.detach()
+        flat = post.map(lambda x: x.flatten(0, 1))
+        uses_ruf = md.beta != 0.0
+        with autocast(self.device, self.cfg.precision):
+            if uses_ruf:
+                metrics.update(self._epistemic_step(flat, out.kl.flatten()))
+            if self.updates % md.gen_every == 0:
+                metrics.update(self._generator_step(flat))
+            start, generated = self._mixed_starts(flat)
+        start_cont = torch.where(generated, 1.0, 1.0 - batch["is_terminal"].float().flatten())
+        traj, ac_metrics = self.policy_step(start, start_cont, generated)
+        metrics.update(ac_metrics)
+        with autocast(self.device, self.cfg.precision):
+            if uses_ruf:
+                metrics.update(self._uncertainty_step(traj))
+            metrics.update(self._relay_step(post, batch, out.kl))
+            metrics.update(self._consistency(flat, traj))
+        self.updates += 1
+        if self.updates % md.target_every == 0:
+            ema_(self.rvf_target, self.rvf, md.target_fraction)
+            ema_(self.ruf_target, self.ruf, md.target_fraction)
+        metrics["md/gen_share"] = generated.float().mean()
+        return metrics
+
+    def _epistemic_step(self, flat: LatentState, kl: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The head that supplies I in imagination learns the replay KL (as the reward head, rewards)."""
+        loss = self.epistemic(flat.feat()).loss(kl.float()).mean()
+        return {"loss/epistemic": loss.detach(), "md/shock": kl.float().mean(),
+                "grad_norm/epistemic": self.epistemic_opt.step(loss)}
+
+    def score(self, anchor: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """Psi(s, s') = eta V_RVF + beta V_RUF from the slow relay targets, for broadcastable feats."""
+        md = self.cfg.md
+        psi = torch.zeros(torch.broadcast_shapes(anchor.shape, target.shape)[:-1], device=anchor.device)
+        if md.eta:
+            psi = psi + md.eta * self.rvf_target(anchor, target).pred().float()
+        if md.beta:
+            psi = psi + md.beta * self.ruf_target(anchor, target).pred().float()
+        return psi
+
+    def _anchors(self, flat: LatentState, n: int) -> LatentState:
+        index = torch.randint(0, flat.deter.shape[0], (n,), device=self.device)
+        return flat.map(lambda x: x[index])
+
+    def _negatives(self, flat: LatentState, gen_feat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Negative feats [M, F] shared by all anchors, and the pool index [M] of each (see ``POOLS``)."""
+        md = self.cfg.md
+        parts = [self._anchors(flat, md.neg_replay).feat(),
+                 gen_feat[torch.randint(0, gen_feat.shape[0], (md.neg_generated,), device=self.device)],
+                 self.cross_pool.sample(md.neg_cross), self.elite_pool.sample(md.neg_elite)]
+        pool = torch.cat([torch.full((p.shape[0],), i, device=self.device) for i, p in enumerate(parts)])
+        return torch.cat([p.to(gen_feat.dtype) for p in parts]), pool
+
+    def _generator_step(self, flat: LatentState) -> dict[str, torch.Tensor]:
+        """Contrastive score loss + L_mf on G's states from replayed anchors; only G's parameters move."""
+        md = self.cfg.md
+        anchor = self._anchors(flat, md.anchors)
+        gen = self.generator(anchor)
+        anchor_feat, gen_feat = anchor.feat(), gen.feat()
+        pos = self.score(anchor_feat, gen_feat)
+        negs, pool = self._negatives(flat, gen_feat.detach())
+        with torch.no_grad():
+            neg = self.score(anchor_feat[:, None], negs[None])  # [N, M]; negatives are a fixed baseline
+            scale = torch.ones((), device=self.device)
+            if md.score_norm == "replay_std":
+                scale = neg[:, pool == 0].std().clamp(min=1e-3)
+        if md.contrast == "infonce":
+            contrast = weighted_info_nce(pos / scale, neg / scale, self._pool_weights[pool], md.temperature)
+        else:
+            contrast = hinge(pos / scale, neg / scale, md.margin)
+        contrast = md.contrast_scale * contrast.mean()
+        dyn, cycle = self.manifold_terms(gen)
+        manifold = md.dyn_scale * dyn.mean() + md.cycle_scale * cycle.mean()
+        loss = contrast + manifold
+        grad = self.gen_opt.step(loss)
+        self.cross_pool.add(gen_feat.detach())
+        self.elite_pool.add(gen_feat.detach(), pos.detach())
+        return {"loss/generator": loss.detach(), "loss/contrast": contrast.detach(),
+                "loss/manifold": manifold.detach(), "md/prior_entropy": dyn.detach().mean(),
+                "md/cycle_kl": cycle.detach().mean(), "md/psi_generated": pos.detach().mean(),
+                "md/psi_replay": neg[:, pool == 0].mean(), "grad_norm/generator": grad}
+
+    def manifold_terms(self, state: LatentState) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-state (prior entropy after s' under pi's action, KL[Enc(Dec(s')) || s']), both [N].
+
+        The entropy is of p(z | h') with h' = f(s', a), a ~ pi(s') (detached: L_mf trains G, not pi). The
+        cycle decodes s' to an observation (the decoder's mean), re-encodes it into a posterior at the same
+        deterministic state and compares that with the generated categoricals.
+        """
+        action = self.ac.actor(state.feat().detach()).sample().detach()
+        entropy = self.wm.rssm.img_step(state, action).dist().entropy()
+        cycle = self.cycle_posterior(state)
+        return entropy, cycle.dist().kl(state.dist())
+
+    def cycle_posterior(self, state: LatentState) -> LatentState:
+        """Enc(Dec(s)): the posterior at s's deterministic state given the decoded observation."""
+        decoded = self.wm.decode(state).pred()
+        return self.wm.rssm.posterior(state.deter, self.wm.encoder(decoded))
+
+    @torch.no_grad()
+    def _mixed_starts(self, flat: LatentState) -> tuple[LatentState, torch.Tensor]:
+        """The B x T posteriors with a ``gen_fraction`` share replaced by G(s, eps) of themselves."""
+        n = flat.deter.shape[0]
+        generated = torch.rand(n, device=self.device) < self.cfg.md.gen_fraction
+        if not generated.any():
+            return flat, generated
+        gen = self.generator(flat.map(lambda x: x[generated]))
+        start = flat.map(lambda x: x.clone())
+        for full, part in zip(start, gen, strict=True):
+            full[generated] = part.to(full.dtype)
+        return start, generated
+
+    def _uncertainty_step(self, traj: Trajectory) -> dict[str, torch.Tensor]:
+        """U learns lambda-returns of the predicted shock on the policy's imagination, discount gamma^2."""
+        ac = self.ac.cfg
+        discount = ac.discount ** 2
+        with torch.no_grad():
+            shock = self.epistemic(traj.feat[1:]).pred().float()
+            weight = (torch.cumprod(discount * traj.cont, 0) / discount)[:-1]
+        _, loss, mets = critic_terms(self.uncertainty, self.uncertainty_slow, None, traj, shock, weight,
+                                     discount, ac)
+        grad = self.uncertainty_opt.step(loss)
+        ema_(self.uncertainty_slow, self.uncertainty, ac.slow_fraction)
+        return {"loss/uncertainty": loss.detach(), "md/uncertainty": mets["value/mean"],
+                "grad_norm/uncertainty": grad}
+
+    def _relay_step(self, post: LatentState, batch: dict[str, torch.Tensor],
+                    kl: torch.Tensor) -> dict[str, torch.Tensor]:
+        """k-horizon hindsight relabelling of the replay batch with non-recursive slow bootstraps."""
+        md, ac = self.cfg.md, self.ac.cfg
+        if not md.eta and not md.beta:
+            return {}
+        feat = post.feat()
+        size, length = feat.shape[:2]
+        b, t, j = hindsight_pairs(size, length, md.k, md.relay_pairs, device=self.device)
+        anchor, target = feat[b, t], feat[b, t + j]
+        flags = batch["is_first"].bool(), batch["is_terminal"].bool()
+        loss = torch.zeros((), device=self.device)
+        metrics: dict[str, torch.Tensor] = {}
+        value_slow = self.ac.slow_critics["extr"]
+        streams = [(md.eta, "rvf", self.rvf, batch["reward"].float(), value_slow, ac.discount),
+                   (md.beta, "ruf", self.ruf, kl.float(), self.uncertainty_slow, ac.discount ** 2)]
+        for weight, name, net, signal, slow, discount in streams:
+            if not weight:
+                continue
+            with torch.no_grad():
+                boot = slow(feat).pred().float()
+                ret, valid = relay_targets(signal, boot, *flags, b, t, j, discount)
+            term = (net(anchor, target).loss(ret) * valid).sum() / valid.sum().clamp(min=1)
+            loss = loss + term
+            metrics[f"loss/{name}"] = term.detach()
+            metrics[f"md/{name}_target"] = ret.mean()
+        metrics["grad_norm/relay"] = self.relay_opt.step(loss)
+        return metrics
+
+    @torch.no_grad()
+    def _consistency(self, flat: LatentState, traj: Trajectory) -> dict[str, torch.Tensor]:
+        """E||p(z | s) - p(z | Enc(Dec(s)))|| of generated states and of imagined ones (the paper's 43.5x).
+
+        The deterministic part is shared by construction, so the error is the L2 distance between the
+        flattened categorical probabilities of the state and of its cycle posterior.
+        """
+        gen = self.generator(self._anchors(flat, self.cfg.md.anchors))
+        imagined = self._anchors(traj.state.map(lambda x: x[1:].flatten(0, 1)), gen.deter.shape[0])
+        out = {}
+        for name, state in (("generated", gen), ("imagined", imagined)):
+            probs = state.dist().probs.flatten(-2)
+            cycle = self.cycle_posterior(state).dist().probs.flatten(-2)
+            out[f"md/cycle_err_{name}"] = (probs - cycle).norm(dim=-1).mean()
+        return out
+
+    # --- state ------------------------------------------------------------------------------------------
+
+    def get_extra_state(self) -> dict[str, Any]:
+        """DreamerV3's extra state plus MD's optimisers."""
+        state = super().get_extra_state()
+        state.update(gen_opt=self.gen_opt.state_dict(), relay_opt=self.relay_opt.state_dict(),
+                     uncertainty_opt=self.uncertainty_opt.state_dict(),
+                     epistemic_opt=self.epistemic_opt.state_dict())
+        return state
+
+    def set_extra_state(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`get_extra_state` saved."""
+        super().set_extra_state(state)
+        self.gen_opt.load_state_dict(state["gen_opt"])
+        self.relay_opt.load_state_dict(state["relay_opt"])
+        self.uncertainty_opt.load_state_dict(state["uncertainty_opt"])
+        self.epistemic_opt.load_state_dict(state["epistemic_opt"])

@@ -1,0 +1,58 @@
+"""Mind Dreamer's state generator G(s, eps) (paper Sec. 3.2 and the hyperparameter table: 2 + 2 MLP layers).
+
+From a replayed posterior state s and noise eps ~ N(0, I) it produces a full RSSM latent state s': the
+deterministic part through tanh (the GRU state lives in [-1, 1]) and the categorical part as straight-through
+samples of unimix categoricals, so scores of s' differentiate back into the generator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+from torch import nn
+
+from md_bench.nn.distributions import OneHotCategorical
+from md_bench.nn.layers import MLP, output_linear
+from md_bench.nn.optim import OptimConfig
+from md_bench.nn.rssm import LatentState
+
+__all__ = ["Generator", "GeneratorConfig"]
+
+
+@dataclass
+class GeneratorConfig:
+    """Sizes of G; the paper fixes only the layer counts (2 encoder, 2 dynamics)."""
+
+    units: int = 512  # width of every hidden layer (our choice: the RSSM's hidden width)
+    enc_layers: int = 2  # encoder MLP layers on [feat(s), eps]
+    dyn_layers: int = 2  # dynamics MLP layers producing the new state
+    noise: int = 32  # size of eps (our choice)
+    unimix: float = 0.01  # uniform mixture of the generated categoricals, as the RSSM's
+    norm: str = "layer"  # "layer" or "none"
+    act: str = "silu"  # activation
+    optim: OptimConfig = field(default_factory=lambda: OptimConfig(lr=1e-4, eps=1e-8, clip=100.0))  # optim
+
+
+class Generator(nn.Module):
+    """G(s, eps) -> s' for RSSM states with ``deter`` units and ``stoch`` x ``classes`` latents."""
+
+    def __init__(self, deter: int, stoch: int, classes: int, cfg: GeneratorConfig):
+        super().__init__()
+        self.cfg, self.stoch, self.classes = cfg, stoch, classes
+        feat_dim = deter + stoch * classes
+        self.enc = MLP(feat_dim + cfg.noise, cfg.units, cfg.enc_layers, cfg.norm, cfg.act)
+        self.dyn = MLP(self.enc.out_dim, cfg.units, cfg.dyn_layers, cfg.norm, cfg.act)
+        self.deter_out = output_linear(self.dyn.out_dim, deter)
+        self.logits_out = output_linear(self.dyn.out_dim, stoch * classes)
+
+    def forward(self, start: LatentState, noise: torch.Tensor | None = None) -> LatentState:
+        """Generated states [N] from anchors ``start`` [N] (``noise`` [N, noise]; drawn when None)."""
+        feat = start.feat()
+        if noise is None:
+            noise = torch.randn(*feat.shape[:-1], self.cfg.noise, device=feat.device, dtype=feat.dtype)
+        x = self.dyn(self.enc(torch.cat([feat, noise.to(feat.dtype)], -1)))
+        deter = torch.tanh(self.deter_out(x).float())
+        logits = self.logits_out(x).float().reshape(*x.shape[:-1], self.stoch, self.classes)
+        dist = OneHotCategorical(logits, unimix=self.cfg.unimix, event_ndims=1)
+        return LatentState(deter, dist.sample(), dist.logits)
