@@ -42,6 +42,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     load_plugins()
     flags = {"run.steps": args.steps, "run.device": args.device, "env.obs": args.obs}
+    flags["run.wandb"] = "true" if args.wandb else None
     overrides = [f"{k}={v}" for k, v in flags.items() if v is not None] + list(args.set or [])
     if launch.is_sweep(args):
         return launch.run_sweep(args, overrides)
@@ -64,6 +65,19 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from md_bench.launch.plugins import load_plugins
+    from md_bench.training.eval_run import EVAL_LOG, evaluate_run
+
+    load_plugins()
+    r = evaluate_run(Path(args.run_dir), args.episodes, args.checkpoint, args.video, args.sample, args.seed,
+                     args.device)
+    video = f"; video {r.video}" if r.video else ""
+    print(f"{r.path} at {r.checkpoint_step} env steps: return {r.mean:.2f} ± {r.std:.2f} over "
+          f"{len(r.returns)} episodes ({r.policy} policy, seed {r.seed}); appended to {EVAL_LOG}{video}")
+    return 0
+
+
 class _OneLineParser(argparse.ArgumentParser):
     """argparse, but a usage mistake is one line (and exit code 2), not a usage dump."""
 
@@ -83,7 +97,7 @@ def _parser() -> argparse.ArgumentParser:
     envs.set_defaults(func=_cmd_envs)
 
     run = sub.add_parser("run", help="train one run (resumes it if its directory exists)")
-    run.add_argument("--algo", default="dreamerv3", help="algorithm (default: dreamerv3)")
+    run.add_argument("--algo", default="md", help="algorithm (default: md, Mind Dreamer)")
     run.add_argument(
         "--env", default="three_ring", help="suite task (walker_walk, three_ring, ...) or Gymnasium id"
     )
@@ -101,7 +115,18 @@ def _parser() -> argparse.ArgumentParser:
         help="config overrides, e.g. --set agent.horizon=10 run.train_ratio=256",
     )
     run.add_argument("--dry-run", action="store_true", help="print the resolved config and exit")
+    run.add_argument("--wandb", action="store_true", help="also log to Weights & Biases (needs wandb)")
     run.set_defaults(func=_cmd_run)
+
+    evaluate = sub.add_parser("eval", help="evaluate a run's checkpoint (mean and std of the return)")
+    evaluate.add_argument("run_dir", help="run directory (the --out of md-bench run)")
+    evaluate.add_argument("--episodes", type=int, help="episodes (default: the run's run.eval_episodes)")
+    evaluate.add_argument("--checkpoint", default="latest", help="latest (default) or a checkpoint directory")
+    evaluate.add_argument("--video", action="store_true", help="write a video of the first episode (videos/)")
+    evaluate.add_argument("--sample", action="store_true", help="sample actions instead of the policy's mode")
+    evaluate.add_argument("--seed", type=int, help="evaluation seed (default: the loop's seed at that step)")
+    evaluate.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N (default auto)")
+    evaluate.set_defaults(func=_cmd_eval)
 
     from md_bench.analysis import commands as analysis_commands
     from md_bench.launch import commands as launch_commands
@@ -109,6 +134,9 @@ def _parser() -> argparse.ArgumentParser:
     launch_commands.add_sweep_arguments(run)
     launch_commands.register(sub)
     analysis_commands.register(sub)
+    from md_bench.study import commands as study_commands
+
+    study_commands.register(sub)
     return parser
 
 

@@ -80,11 +80,13 @@ class MDConfig:
     target_fraction: float = 0.05  # EMA fraction of the relay targets
     wm_every: int = 1  # world-model steps once every this many updates (1: as DreamerV3, a fair comparison)
     gen_every: int = 1  # generator steps once every this many updates
+    diag_every: int = 10  # updates between self-consistency diagnostics (they decode 2 x anchors states)
     relay_optim: OptimConfig = field(default_factory=_relay_optim)  # RVF and RUF
     critic_optim: OptimConfig = field(default_factory=_relay_optim)  # U and the epistemic head
 
 
-_CHOICES = {"contrast": ("infonce", "hinge"), "score_norm": ("none", "replay_std")}
+_CHOICES = {"contrast": ("infonce", "hinge"), "score_norm": ("none", "replay_std"),
+            "generator.mode": ("residual", "absolute")}
 
 
 @dataclass
@@ -98,11 +100,12 @@ class MindDreamerConfig(DreamerV3Config):
         super().validate()
         md = self.md
         for name, allowed in _CHOICES.items():
-            if getattr(md, name) not in allowed:
-                raise UserError(f"agent.md.{name}={getattr(md, name)!r} is not allowed; "
+            value = md.generator.mode if name == "generator.mode" else getattr(md, name)
+            if value not in allowed:
+                raise UserError(f"agent.md.{name}={value!r} is not allowed; "
                                 f"choose one of: {', '.join(allowed)}")
-        if md.k < 1 or md.anchors < 1 or md.relay_pairs < 1 or md.wm_every < 1 or md.gen_every < 1:
-            raise UserError("agent.md.k, anchors, relay_pairs, wm_every and gen_every must be at least 1")
+        if min(md.k, md.anchors, md.relay_pairs, md.wm_every, md.gen_every, md.diag_every) < 1:
+            raise UserError("agent.md.k, anchors, relay_pairs, wm_every, gen_every, diag_every must be >= 1")
         if not 0.0 <= md.gen_fraction <= 1.0 or not 0.0 < md.target_fraction <= 1.0:
             raise UserError("agent.md.gen_fraction must be in [0, 1] and target_fraction in (0, 1]")
         if md.temperature <= 0 or md.target_every < 1 or md.cross_pool < 1 or md.elite_pool < 1:
@@ -198,7 +201,8 @@ class MindDreamer(DreamerV3):
             if uses_ruf:
                 metrics.update(self._uncertainty_step(traj))
             metrics.update(self._relay_step(post, batch, out.kl))
-            metrics.update(self._consistency(flat, traj))
+            if self.updates % md.diag_every == 0:
+                metrics.update(self._consistency(flat, traj))
         self.updates += 1
         if self.updates % md.target_every == 0:
             ema_(self.rvf_target, self.rvf, md.target_fraction)

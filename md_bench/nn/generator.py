@@ -3,6 +3,12 @@
 From a replayed posterior state s and noise eps ~ N(0, I) it produces a full RSSM latent state s': the
 deterministic part through tanh (the GRU state lives in [-1, 1]) and the categorical part as straight-through
 samples of unimix categoricals, so scores of s' differentiate back into the generator.
+
+``mode`` says what the networks output. ``absolute``: s' itself (h' = tanh(out), logits' = out). ``residual``:
+a jump from s (h' = tanh(atanh(h) + out), logits' = log p(z | s) + out), so an untrained G starts at s and
+s' stays near the states the decoder and the value heads were trained on. Measured on Three-Ring (state
+obs, 4k env steps): absolute G decoded to ball positions a median 3-6 m off a 1 m field; see
+docs/mind_dreamer.md.
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ class GeneratorConfig:
     enc_layers: int = 2  # encoder MLP layers on [feat(s), eps]
     dyn_layers: int = 2  # dynamics MLP layers producing the new state
     noise: int = 32  # size of eps (our choice)
+    mode: str = "residual"  # "residual": s' = s + a learned jump; "absolute": s' from scratch (see above)
     unimix: float = 0.01  # uniform mixture of the generated categoricals, as the RSSM's
     norm: str = "layer"  # "layer" or "none"
     act: str = "silu"  # activation
@@ -52,7 +59,13 @@ class Generator(nn.Module):
         if noise is None:
             noise = torch.randn(*feat.shape[:-1], self.cfg.noise, device=feat.device, dtype=feat.dtype)
         x = self.dyn(self.enc(torch.cat([feat, noise.to(feat.dtype)], -1)))
-        deter = torch.tanh(self.deter_out(x).float())
+        deter = self.deter_out(x).float()
         logits = self.logits_out(x).float().reshape(*x.shape[:-1], self.stoch, self.classes)
+        if self.cfg.mode == "residual":
+            deter = deter + torch.atanh(start.deter.float().clamp(-0.999, 0.999))
+            logits = logits + start.logits.float()
+        elif self.cfg.mode != "absolute":
+            raise ValueError(f"unknown generator mode {self.cfg.mode!r}; allowed: residual, absolute")
+        deter = torch.tanh(deter)
         dist = OneHotCategorical(logits, unimix=self.cfg.unimix, event_ndims=1)
         return LatentState(deter, dist.sample(), dist.logits)

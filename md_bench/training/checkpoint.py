@@ -2,7 +2,8 @@
 
 ``checkpoint/`` holds ``agent.pt`` (networks, optimisers, normalisers, counters of the agent),
 ``rng.pt`` (torch, numpy and Python RNG states) and ``state.json`` (loop counters, replay counts, the
-size of every log). The replay rows live in ``replay/`` chunk files that the checkpoint references by count.
+size of every log). The replay rows live in ``replay/`` (chunk files, or the disk store's memory-mapped
+arrays) that the checkpoint references by row counts; the checkpoint never copies them.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import torch
 
 from md_bench.training.run_dir import RunDir
 
-__all__ = ["Checkpoint", "load_checkpoint", "save_checkpoint"]
+__all__ = ["Checkpoint", "is_checkpoint", "load_checkpoint", "read_checkpoint", "save_checkpoint"]
 
 
 class Checkpoint(dict):
@@ -45,17 +46,24 @@ def save_checkpoint(
     shutil.rmtree(old, ignore_errors=True)
 
 
-def _complete(path: Path) -> bool:
-    return all((path / name).exists() for name in ("agent.pt", "rng.pt", "state.json"))
+def is_checkpoint(path: Path) -> bool:
+    """Whether ``path`` is a complete checkpoint directory."""
+    return all((Path(path) / name).exists() for name in ("agent.pt", "rng.pt", "state.json"))
+
+
+def read_checkpoint(path: Path, map_location: str | torch.device = "cpu") -> Checkpoint:
+    """One checkpoint directory (``checkpoint/`` of a run, or a copy of it)."""
+    path = Path(path)
+    return Checkpoint(
+        agent=torch.load(path / "agent.pt", map_location=map_location, weights_only=False),
+        rng=torch.load(path / "rng.pt", weights_only=False),
+        state=json.loads((path / "state.json").read_text()),
+    )
 
 
 def load_checkpoint(run: RunDir, map_location: str | torch.device = "cpu") -> Checkpoint | None:
     """The newest complete checkpoint (``checkpoint.old`` if a crash came between the two renames)."""
     for path in (run.checkpoint, run.path / "checkpoint.old"):
-        if _complete(path):
-            return Checkpoint(
-                agent=torch.load(path / "agent.pt", map_location=map_location, weights_only=False),
-                rng=torch.load(path / "rng.pt", weights_only=False),
-                state=json.loads((path / "state.json").read_text()),
-            )
+        if is_checkpoint(path):
+            return read_checkpoint(path, map_location)
     return None

@@ -43,6 +43,7 @@ class ReplayConfig:
     capacity: int = 1_000_000  # policy steps kept (oldest dropped first)
     batch_size: int = 16
     batch_length: int = 64
+    store: str = "memory"  # memory: RAM arrays + chunk files | disk: memory-mapped files in replay/
 
 
 @dataclass(frozen=True)
@@ -64,13 +65,23 @@ class RunConfig:
     starts_sample: int = 256  # imagination starts per snapshot
     tensorboard: bool = True
     progress: bool = True  # progress bar on stderr
+    video_every: int = 0  # evaluations between videos of the first evaluation episode (videos/); 0 = off
+    video_format: str = "gif"  # gif (Pillow) | mp4 (needs imageio-ffmpeg)
+    openloop_every: int = 0  # evaluations between world-model open-loop videos (pixel envs); 0 = off
+    openloop_context: int = 5  # observed frames before the open-loop prediction starts
+    openloop_horizon: int = 45  # imagined frames after the context (the true actions are fed)
+    openloop_samples: int = 4  # replay windows side by side in one open-loop video
+    deterministic: bool = False  # torch.use_deterministic_algorithms on CUDA (slower); CPU is already
+    wandb: bool = False  # also log to Weights & Biases (needs wandb); the W&B run id is kept in the run dir
+    wandb_project: str = "md-bench"
+    wandb_entity: str = ""  # W&B entity (team); '' = your default entity
 
 
 @dataclass(frozen=True)
 class ExperimentConfig:
     """Everything a run depends on; saved with the run and compared on resume."""
 
-    algo: str = "dreamerv3"
+    algo: str = "md"
     preset: str = "tiny"
     env: EnvConfig = field(default_factory=EnvConfig)
     replay: ReplayConfig = field(default_factory=ReplayConfig)
@@ -98,10 +109,34 @@ class ExperimentConfig:
                 self.replay.capacity >= self.replay.batch_length,
                 "replay.capacity must hold at least one batch_length window",
             ),
+            (
+                self.replay.store in ("memory", "disk"),
+                f"unknown replay.store {self.replay.store!r}; allowed: memory, disk",
+            ),
+            (
+                self.run.video_every >= 0 and self.run.openloop_every >= 0,
+                "run.video_every and run.openloop_every must be >= 0 (0 = off)",
+            ),
+            (
+                self.run.video_format in ("gif", "mp4"),
+                f"unknown run.video_format {self.run.video_format!r}; allowed: gif, mp4",
+            ),
+            (
+                min(self.run.openloop_context, self.run.openloop_horizon, self.run.openloop_samples) >= 1,
+                "run.openloop_context, run.openloop_horizon and run.openloop_samples must be >= 1",
+            ),
         ]
         for ok, message in checks:
             if not ok:
                 raise UserError(message)
+        if self.run.video_format == "mp4" and self.run.video_every:
+            from md_bench.training.video import check_format
+
+            check_format("mp4")
+        if self.run.wandb:
+            from md_bench.training.wandb_logger import require_wandb
+
+            require_wandb()
         _check_obs(self.env)
         if hasattr(self.agent, "validate"):
             self.agent.validate()

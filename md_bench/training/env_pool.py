@@ -1,7 +1,8 @@
 """Environments stepped in lockstep, producing rows in the replay convention (docs/architecture.md).
 
 A finished episode's last row (``is_last``) is followed by its reset row (``is_first``, reward 0); the
-reset consumes no env step. Each env instance gets its own seed, derived from the run seed.
+reset consumes no env step. Each env instance gets its own seed, derived from the run seed and the
+number of resumes by :func:`env_seeds` (a resumed run does not replay the episodes it already saw).
 """
 
 from __future__ import annotations
@@ -14,7 +15,13 @@ import numpy as np
 
 import md_envs
 
-__all__ = ["EnvPool", "Episode", "Rows"]
+__all__ = ["EnvPool", "Episode", "Rows", "env_seeds"]
+
+
+def env_seeds(run_seed: int, resumes: int, n: int) -> list[int]:
+    """One independent seed per env instance (``SeedSequence.spawn``), a function of the run seed."""
+    seq = np.random.SeedSequence([run_seed, resumes])
+    return [int(s.generate_state(1)[0]) for s in seq.spawn(n)]
 
 
 @dataclass

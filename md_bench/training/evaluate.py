@@ -1,12 +1,35 @@
-"""Evaluation episodes with the agent's mode policy on a separate env instance."""
+"""Evaluation episodes on a separate env instance, reproducible from the weights and one seed.
+
+Episode ``k`` resets the env with ``seed + k`` and reseeds torch with ``seed + k`` inside a forked RNG, so
+(1) an evaluation is a function of the weights and the seed alone (``md-bench eval`` repeats the run's own
+evaluation from its checkpoint), (2) the first ``n`` episodes do not depend on how many follow, and
+(3) evaluating never moves the training RNG, so turning evaluations or videos on or off does not change
+training.
+"""
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import gymnasium as gym
 import numpy as np
 import torch
 
-__all__ = ["evaluate", "to_tensor"]
+__all__ = ["EvalResult", "eval_seed", "evaluate", "evaluate_episodes", "render_frame", "to_tensor"]
+
+
+class EvalResult(NamedTuple):
+    """Returns and lengths (agent steps) per episode; ``frames`` [T, H, W, 3] uint8 of the recorded ones."""
+
+    returns: list[float]
+    lengths: list[int]
+    frames: list[np.ndarray]
+    seed: int
+
+
+def eval_seed(run_seed: int, eval_seed_offset: int, resumes: int, env_steps: int) -> int:
+    """The seed of the loop's evaluation at ``env_steps`` (also recorded in eval.csv)."""
+    return run_seed + eval_seed_offset + 1000 * resumes + env_steps
 
 
 def to_tensor(array: np.ndarray, device: torch.device) -> torch.Tensor:
@@ -14,22 +37,59 @@ def to_tensor(array: np.ndarray, device: torch.device) -> torch.Tensor:
     return torch.as_tensor(array).to(device, non_blocking=True)
 
 
+def render_frame(env: gym.Env, obs: np.ndarray) -> np.ndarray | None:
+    """A video frame: the env's ``render()`` where it has a render mode, else an image observation."""
+    if getattr(env, "render_mode", None) == "rgb_array":
+        frame = env.render()
+        if frame is not None:
+            return np.asarray(frame, np.uint8)
+    if obs.ndim == 3 and obs.dtype == np.uint8:
+        return obs
+    return None
+
+
 @torch.no_grad()
+def evaluate_episodes(
+    agent,
+    env: gym.Env,
+    episodes: int,
+    seed: int,
+    device: torch.device,
+    mode: bool = True,
+    record: int = 0,
+) -> EvalResult:
+    """``episodes`` full episodes with the mode (or sampled) policy; frames of the first ``record`` kept."""
+    returns, lengths, frames = [], [], []
+    devices = [device] if device.type == "cuda" else []
+    with torch.random.fork_rng(devices=devices):
+        for k in range(episodes):
+            torch.manual_seed(seed + k)
+            obs, _ = env.reset(seed=seed + k)
+            state = agent.init_policy_state(1)
+            is_first, total, steps, done = True, 0.0, 0, False
+            while not done:
+                if k < record:
+                    frame = render_frame(env, obs)
+                    if frame is not None:
+                        frames.append(frame)
+                action, state = agent.act(
+                    to_tensor(obs[None], device), to_tensor(np.array([is_first]), device), state, mode=mode
+                )
+                obs, reward, terminated, truncated, _ = env.step(action[0].cpu().numpy())
+                total += float(reward)
+                steps += 1
+                is_first, done = False, terminated or truncated
+            if k < record:
+                frame = render_frame(env, obs)
+                if frame is not None:
+                    frames.append(frame)
+            returns.append(total)
+            lengths.append(steps)
+    return EvalResult(returns, lengths, frames, seed)
+
+
 def evaluate(
     agent, env: gym.Env, episodes: int, seed: int, device: torch.device, mode: bool = True
 ) -> list[float]:
-    """Returns of ``episodes`` full episodes, the first reset seeded with ``seed``."""
-    returns = []
-    for k in range(episodes):
-        obs, _ = env.reset(seed=seed + k)
-        state = agent.init_policy_state(1)
-        is_first, total, done = True, 0.0, False
-        while not done:
-            action, state = agent.act(
-                to_tensor(obs[None], device), to_tensor(np.array([is_first]), device), state, mode=mode
-            )
-            obs, reward, terminated, truncated, _ = env.step(action[0].cpu().numpy())
-            total += float(reward)
-            is_first, done = False, terminated or truncated
-        returns.append(total)
-    return returns
+    """Returns of ``episodes`` full episodes (see :func:`evaluate_episodes`)."""
+    return evaluate_episodes(agent, env, episodes, seed, device, mode).returns

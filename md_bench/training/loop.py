@@ -8,6 +8,7 @@ number of updates is exact across resumes.
 
 from __future__ import annotations
 
+import os
 import platform
 import random
 import signal
@@ -26,8 +27,9 @@ from md_bench import agents
 from md_bench.errors import UserError
 from md_bench.training.checkpoint import load_checkpoint, save_checkpoint
 from md_bench.training.config import ExperimentConfig
-from md_bench.training.env_pool import EnvPool
-from md_bench.training.evaluate import evaluate, to_tensor
+from md_bench.training.env_pool import EnvPool, env_seeds
+from md_bench.training.evaluate import eval_seed, evaluate_episodes, to_tensor
+from md_bench.training.openloop import openloop_frames
 from md_bench.training.progress import Progress
 from md_bench.training.replay import Replay
 from md_bench.training.run_dir import (
@@ -38,6 +40,7 @@ from md_bench.training.run_dir import (
     save_npz_atomic,
     suite_and_task,
 )
+from md_bench.training.video import log_video, write_video
 
 __all__ = [
     "RESUMABLE_KEYS",
@@ -77,6 +80,7 @@ class _Counters:
     resumes: int = 0
     last_eval: float | None = None
     last_eval_step: int = -1
+    evaluations: int = 0  # evaluations done (videos every run.video_every of them)
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -131,14 +135,17 @@ class _Trainer:
         self.device = resolve_device(cfg.run.device)
         self.counters = _Counters(next_eval=cfg.run.eval_every, next_checkpoint=cfg.run.checkpoint_every)
         seed = cfg.run.seed
+        if cfg.run.deterministic:
+            _deterministic_algorithms()
         random.seed(seed)
         np.random.seed(seed % 2**32)
-        torch.manual_seed(seed)
+        torch.manual_seed(seed)  # seeds every CUDA device too
         self.make_env = lambda: md_envs.make(cfg.env.task, obs_type=cfg.env.obs or None)
         probe = self.make_env()
         self.obs_space, self.act_space = probe.observation_space, probe.action_space
         self.action_repeat = md_envs.action_repeat(probe)
-        self.eval_env = probe
+        self.eval_env = make_eval_env(cfg, probe, video=cfg.run.video_every > 0)
+        self.fps = float(self.eval_env.metadata.get("render_fps") or 30)
         agent_cls, _ = agents.get(cfg.algo)
         self.agent = agent_cls(cfg.agent, self.obs_space, self.act_space, self.device)
         self.replay = Replay(
@@ -149,9 +156,21 @@ class _Trainer:
             self.act_space.shape,
             self.act_space.dtype,
             seed=seed,
+            store=cfg.replay.store,
+            directory=run.replay,
+            slack=self.replay_slack(),
         )
         self.act_space.seed(seed)
         self.metric_sums: dict[str, list[torch.Tensor]] = {}
+
+    def replay_slack(self) -> int:
+        """Rows one stream can receive between two checkpoints (the disk store keeps that many spare).
+
+        One row per policy step, plus a reset row after each episode end (at most one per step).
+        """
+        cfg = self.cfg
+        steps = -(-cfg.run.checkpoint_every // (self.action_repeat * cfg.env.num_envs)) + 1
+        return 2 * steps + 1
 
     # --- state ------------------------------------------------------------------------------------------
 
@@ -208,8 +227,7 @@ class _Trainer:
         return int(past_prefill * cfg.run.train_ratio // (cfg.replay.batch_size * cfg.replay.batch_length))
 
     def env_seeds(self) -> list[int]:
-        seq = np.random.SeedSequence([self.cfg.run.seed, self.counters.resumes])
-        return [int(s.generate_state(1)[0]) for s in seq.spawn(self.cfg.env.num_envs)]
+        return env_seeds(self.cfg.run.seed, self.counters.resumes, self.cfg.env.num_envs)
 
     def run_loop(self, stop: _StopFlag, progress: Progress) -> str:
         cfg, c = self.cfg, self.counters
@@ -306,20 +324,79 @@ class _Trainer:
         cfg, c = self.cfg, self.counters
         if cfg.run.eval_episodes == 0:
             return
-        returns = evaluate(
+        video = bool(cfg.run.video_every) and c.evaluations % cfg.run.video_every == 0
+        openloop = bool(cfg.run.openloop_every) and c.evaluations % cfg.run.openloop_every == 0
+        result = evaluate_episodes(
             self.agent,
             self.eval_env,
             cfg.run.eval_episodes,
-            seed=cfg.run.seed + cfg.env.eval_seed_offset + 1000 * c.resumes + c.env_steps,
+            seed=eval_seed(cfg.run.seed, cfg.env.eval_seed_offset, c.resumes, c.env_steps),
             device=self.device,
+            record=1 if video else 0,
         )
-        c.last_eval, c.last_eval_step = float(np.mean(returns)), c.env_steps
-        self.logs["eval.csv"].write({"step": c.env_steps, "return": c.last_eval, "episodes": len(returns)})
+        c.evaluations += 1
+        c.last_eval, c.last_eval_step = float(np.mean(result.returns)), c.env_steps
+        self.logs["eval.csv"].write(
+            {
+                "step": c.env_steps,
+                "return": c.last_eval,
+                "episodes": len(result.returns),
+                "std": float(np.std(result.returns)),
+                "seed": result.seed,
+            }
+        )
         self.scalar("eval/return", c.last_eval)
+        if video and result.frames:
+            self.video("eval/video", f"eval_{c.env_steps:010d}", np.stack(result.frames), self.fps)
+        if openloop:
+            self.openloop()
+
+    def openloop(self) -> None:
+        """World-model open-loop video from replay windows drawn with their own RNG (pixel envs only)."""
+        cfg, c = self.cfg, self.counters
+        wm = getattr(self.agent, "wm", None)
+        length = cfg.run.openloop_context + cfg.run.openloop_horizon
+        if wm is None or len(self.obs_space.shape) != 3 or int(self.replay.num_windows(length).sum()) == 0:
+            return
+        rng = np.random.default_rng([cfg.run.seed, c.env_steps])
+        batch = self.replay.sample(cfg.run.openloop_samples, length, rng=rng)
+        frames = openloop_frames(
+            wm,
+            {k: to_tensor(v, self.device) for k, v in batch.items()},
+            cfg.run.openloop_context,
+            seed=cfg.run.seed + c.env_steps,
+        )
+        self.video("openloop/video", f"openloop_{c.env_steps:010d}", frames, self.fps)
+
+    def video(self, tag: str, name: str, frames: np.ndarray, fps: float) -> None:
+        """Write a video into videos/ and send it to TensorBoard and W&B."""
+        path = write_video(self.run.path / "videos" / name, frames, fps, self.cfg.run.video_format)
+        if self.writer is not None:
+            log_video(self.writer, tag, frames, self.counters.env_steps, fps)
+        if self.wandb is not None:
+            self.wandb.video(tag, path, fps, self.counters.env_steps)
 
     def scalar(self, key: str, value: float) -> None:
         if self.writer is not None:
             self.writer.add_scalar(key, value, self.counters.env_steps)
+        if self.wandb is not None:
+            self.wandb.scalar(key, value, self.counters.env_steps)
+
+
+def make_eval_env(cfg: ExperimentConfig, env: Any, video: bool) -> Any:
+    """The evaluation env: ``env`` itself, or a rendering copy where videos need frames of a vector env."""
+    image_obs = len(env.observation_space.shape) == 3
+    if not video or image_obs or "rgb_array" not in env.metadata.get("render_modes", []):
+        return env
+    return md_envs.make(cfg.env.task, obs_type=cfg.env.obs or None, render_mode="rgb_array")
+
+
+def _deterministic_algorithms() -> None:
+    """Ask torch for deterministic kernels (CUDA: cuBLAS needs its workspace setting before first use)."""
+    os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+    torch.use_deterministic_algorithms(True)
+    torch.backends.cudnn.benchmark = False
+    torch.backends.cudnn.deterministic = True
 
 
 def train(cfg: ExperimentConfig, out: Path | None = None) -> RunResult:
@@ -363,10 +440,22 @@ def _train(cfg: ExperimentConfig, run: RunDir, stop: _StopFlag) -> RunResult:
     run.write_meta(meta)
     trainer.logs = run.open_logs()
     trainer.writer = None
+    trainer.wandb = None
     if cfg.run.tensorboard:
         from torch.utils.tensorboard import SummaryWriter
 
         trainer.writer = SummaryWriter(str(run.tensorboard), purge_step=resumed_from)
+    if cfg.run.wandb:
+        from md_bench.training.wandb_logger import WandbLogger
+
+        trainer.wandb = WandbLogger(
+            run.path,
+            cfg.run.wandb_project,
+            cfg.run.wandb_entity,
+            name=f"{cfg.algo}-{task}-seed{cfg.run.seed}",
+            group=f"{cfg.algo}-{task}",
+            config=cfg.to_dict(),
+        )
     progress = Progress(
         cfg.run.steps, trainer.counters.env_steps, enabled=cfg.run.progress and sys.stderr.isatty()
     )
@@ -385,6 +474,8 @@ def _train(cfg: ExperimentConfig, run: RunDir, stop: _StopFlag) -> RunResult:
             log.close()
         if trainer.writer is not None:
             trainer.writer.close()
+        if trainer.wandb is not None:
+            trainer.wandb.close()
     c = trainer.counters
     meta.update(
         status=status, env_steps=c.env_steps, updates=c.updates, episodes=c.episodes, last_eval=c.last_eval

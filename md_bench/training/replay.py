@@ -4,10 +4,19 @@ Rows follow the batch convention of docs/architecture.md (o_t, a_t taken at o_t,
 Frames are stored once, as uint8, in one preallocated array per field; a batch is gathered by index, so
 windows never duplicate frames in memory.
 
-Persistence is incremental: ``flush(directory)`` writes only the rows added since the last flush, as
-chunk files ``stream<i>-<first>-<end>.npz``, and a checkpoint records the row counts. ``restore`` reads the
-chunks back up to those counts, so resuming neither copies the buffer into the checkpoint nor loads it
-twice, and rows written after the checkpoint are dropped.
+Two stores, one layout (``replay.store``):
+
+- ``memory``: RAM arrays (allocated lazily by the OS, so RAM grows as rows arrive). Persistence is
+  incremental: ``flush(directory)`` writes only the rows added since the last flush, as chunk files
+  ``stream<i>-<first>-<end>.npz``, and a checkpoint records the row counts. ``restore`` reads the chunks back
+  up to those counts, so resuming neither copies the buffer into the checkpoint nor loads it twice, and
+  rows written after the checkpoint are dropped.
+- ``disk``: the arrays are memory-mapped ``.npy`` files in ``<directory>/store/`` (the OS page cache holds
+  what is hot; RAM is not reserved). ``flush`` only syncs the maps, ``restore`` only sets the counts: nothing
+  is copied or read back. Each stream keeps ``slack`` rows beyond its capacity so that rows written after a
+  checkpoint (and before a crash) overwrite only rows the checkpoint had already evicted; a stored logical
+  row index per row detects the rare case where more than ``slack`` were written, and the overwritten
+  oldest rows are then left out of sampling (``floor``) instead of being sampled as the wrong steps.
 """
 
 from __future__ import annotations
@@ -19,9 +28,10 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["FIELDS", "Replay"]
+__all__ = ["FIELDS", "STORES", "Replay"]
 
 FIELDS = ("obs", "action", "reward", "is_first", "is_last", "is_terminal")
+STORES = ("memory", "disk")
 _CHUNK = re.compile(r"stream(\d+)-(\d+)-(\d+)\.npz$")
 
 
@@ -37,49 +47,84 @@ class Replay:
         action_shape: tuple[int, ...],
         action_dtype: np.dtype,
         seed: int = 0,
+        store: str = "memory",
+        directory: Path | None = None,
+        slack: int = 0,
     ):
+        if store not in STORES:
+            raise ValueError(f"unknown replay store {store!r}; allowed: {', '.join(STORES)}")
+        if store == "disk" and directory is None:
+            raise ValueError("the disk store needs a directory for its memory-mapped files")
+        self.store = store
         self.num_streams = num_streams
         self.stream_capacity = max(1, capacity // num_streams)
-        cap = (num_streams, self.stream_capacity)
-        self.data: dict[str, np.ndarray] = {
-            "obs": np.zeros(cap + tuple(obs_shape), obs_dtype),
-            "action": np.zeros(cap + tuple(action_shape), action_dtype),
-            "reward": np.zeros(cap, np.float32),
-            "is_first": np.zeros(cap, bool),
-            "is_last": np.zeros(cap, bool),
-            "is_terminal": np.zeros(cap, bool),
+        # Physical rows per stream: the ring's modulus. Only the disk store keeps slack (see module doc).
+        self.rows_per_stream = self.stream_capacity + (max(0, slack) if store == "disk" else 0)
+        cap = (num_streams, self.rows_per_stream)
+        layout = {
+            "obs": (cap + tuple(obs_shape), obs_dtype),
+            "action": (cap + tuple(action_shape), action_dtype),
+            "reward": (cap, np.float32),
+            "is_first": (cap, bool),
+            "is_last": (cap, bool),
+            "is_terminal": (cap, bool),
         }
+        if store == "memory":
+            self.data: dict[str, np.ndarray] = {k: np.zeros(shape, dt) for k, (shape, dt) in layout.items()}
+            self.index: np.ndarray | None = None
+        else:
+            folder = Path(directory) / "store"
+            self.data = {k: _open_map(folder / f"{k}.npy", shape, dt) for k, (shape, dt) in layout.items()}
+            self.index = _open_map(folder / "index.npy", cap, np.int64, fill=-1)
         self.counts = np.zeros(num_streams, np.int64)  # rows ever written per stream
         self.flushed = np.zeros(num_streams, np.int64)  # rows already on disk per stream
+        self.floor = np.zeros(num_streams, np.int64)  # no row below this is sampled (lost rows, disk store)
         self.rng = np.random.default_rng(seed)
+
+    def nbytes(self) -> int:
+        """Bytes the store's arrays take when full (RAM for memory, file size for disk)."""
+        arrays = list(self.data.values()) + ([self.index] if self.index is not None else [])
+        return int(sum(a.nbytes for a in arrays))
+
+    def oldest(self) -> np.ndarray:
+        """Logical index of the oldest sampled row per stream."""
+        return np.maximum(self.counts - self.stream_capacity, np.maximum(self.floor, 0))
 
     def __len__(self) -> int:
         """Rows currently held (after eviction)."""
-        return int(np.minimum(self.counts, self.stream_capacity).sum())
+        return int((self.counts - self.oldest()).sum())
 
     def add(self, stream: int, row: dict[str, Any]) -> None:
         """Append one row to a stream, evicting its oldest row when full."""
-        pos = self.counts[stream] % self.stream_capacity
+        pos = self.counts[stream] % self.rows_per_stream
         for key in FIELDS:
             self.data[key][stream, pos] = row[key]
+        if self.index is not None:  # written last: a torn row keeps its old index and is not trusted
+            self.index[stream, pos] = self.counts[stream]
         self.counts[stream] += 1
 
     def num_windows(self, length: int) -> np.ndarray:
         """Valid window starts per stream."""
-        return np.maximum(np.minimum(self.counts, self.stream_capacity) - length + 1, 0)
+        return np.maximum(self.counts - self.oldest() - length + 1, 0)
 
-    def sample(self, batch_size: int, length: int) -> dict[str, np.ndarray]:
-        """A batch ``[B, T, ...]`` of windows drawn uniformly over valid starts, ``is_first[:, 0]`` set."""
+    def sample(
+        self, batch_size: int, length: int, rng: np.random.Generator | None = None
+    ) -> dict[str, np.ndarray]:
+        """A batch ``[B, T, ...]`` of windows drawn uniformly over valid starts, ``is_first[:, 0]`` set.
+
+        ``rng`` replaces the replay's own generator (videos draw with their own, so that turning them on
+        does not change which batches training sees).
+        """
+        rng = self.rng if rng is None else rng
         windows = self.num_windows(length)
         total = int(windows.sum())
         if total == 0:
             raise RuntimeError(f"replay holds no window of length {length} yet ({len(self)} rows)")
-        flat = self.rng.integers(0, total, size=batch_size)
+        flat = rng.integers(0, total, size=batch_size)
         stream = np.searchsorted(np.cumsum(windows), flat, side="right")
         offset = flat - (np.cumsum(windows) - windows)[stream]
-        oldest = self.counts[stream] - np.minimum(self.counts[stream], self.stream_capacity)
-        index = (oldest + offset)[:, None] + np.arange(length)[None]
-        index %= self.stream_capacity
+        start = self.oldest()[stream] + offset
+        index = (start[:, None] + np.arange(length)[None]) % self.rows_per_stream
         batch = {key: value[stream[:, None], index] for key, value in self.data.items()}
         batch["is_first"][:, 0] = True
         return batch
@@ -87,17 +132,27 @@ class Replay:
     # --- persistence -------------------------------------------------------------------------------
 
     def state_dict(self) -> dict[str, Any]:
-        """Counters and sampler RNG (the rows themselves live in the chunk files)."""
-        return {"counts": self.counts.tolist(), "rng": self.rng.bit_generator.state}
+        """Counters and sampler RNG (the rows themselves live in the chunk files or the mapped store)."""
+        return {
+            "counts": self.counts.tolist(),
+            "floor": self.floor.tolist(),
+            "store": self.store,
+            "rng": self.rng.bit_generator.state,
+        }
 
     def flush(self, directory: Path) -> None:
-        """Write the rows added since the last flush as chunk files, atomically."""
+        """Make every row so far durable: chunk files of the new rows (memory) or an msync (disk)."""
+        if self.store == "disk":
+            for array in [*self.data.values(), self.index]:
+                array.flush()
+            self.flushed = self.counts.copy()
+            return
         directory.mkdir(parents=True, exist_ok=True)
         for s in range(self.num_streams):
             end = int(self.counts[s])
             start = max(int(self.flushed[s]), end - self.stream_capacity)
             if end > start:
-                index = np.arange(start, end) % self.stream_capacity
+                index = np.arange(start, end) % self.rows_per_stream
                 path = directory / f"stream{s}-{start:012d}-{end:012d}.npz"
                 tmp = path.with_suffix(".tmp.npz")
                 np.savez(tmp, **{k: v[s, index] for k, v in self.data.items()})
@@ -106,17 +161,32 @@ class Replay:
 
     def prune(self, directory: Path) -> None:
         """Delete chunks whose rows are all evicted; call it only once a checkpoint no longer needs them."""
+        if self.store == "disk":
+            return
         for s in range(self.num_streams):
             for chunk, (_, last) in self._chunks(directory, s):
                 if last <= self.counts[s] - self.stream_capacity:
                     chunk.unlink()
 
     def restore(self, directory: Path, state: dict[str, Any]) -> None:
-        """Reload rows up to the checkpoint's counts; chunks written after it are trimmed or removed."""
+        """Reload rows up to the checkpoint's counts; chunks written after it are trimmed or removed.
+
+        The disk store reads nothing back: it checks the stored row indices of the window the checkpoint
+        holds and raises ``floor`` above any row that was overwritten after the checkpoint.
+        """
         counts = np.asarray(state["counts"], np.int64)
         assert counts.shape == (self.num_streams,), (
             f"checkpoint has {counts.shape} streams, replay {self.num_streams}"
         )
+        saved_store = state.get("store", "memory")
+        assert saved_store == self.store, f"checkpoint used the {saved_store} store, this replay {self.store}"
+        self.floor = np.asarray(state.get("floor", [0] * self.num_streams), np.int64)
+        if self.store == "disk":
+            self.counts = counts.copy()
+            self.floor = np.maximum(self.floor, self._first_intact())
+            self.flushed = counts.copy()
+            self.rng.bit_generator.state = state["rng"]
+            return
         for s in range(self.num_streams):
             end = int(counts[s])
             for chunk, (first, last) in self._chunks(directory, s):
@@ -136,10 +206,21 @@ class Replay:
                 keep_from = max(first, end - self.stream_capacity)
                 logical = np.arange(keep_from, last)
                 for k, v in rows.items():
-                    self.data[k][s, logical % self.stream_capacity] = v[keep_from - first :]
+                    self.data[k][s, logical % self.rows_per_stream] = v[keep_from - first :]
         self.counts = counts.copy()
         self.flushed = counts.copy()
         self.rng.bit_generator.state = state["rng"]
+
+    def _first_intact(self) -> np.ndarray:
+        """Per stream, the oldest logical row from which every held row still carries its own index."""
+        first = self.oldest().copy()
+        for s in range(self.num_streams):
+            logical = np.arange(first[s], self.counts[s])
+            stored = np.asarray(self.index[s, logical % self.rows_per_stream])
+            wrong = np.flatnonzero(stored != logical)
+            if wrong.size:
+                first[s] = logical[wrong[-1]] + 1
+        return first
 
     @staticmethod
     def _chunks(directory: Path, stream: int) -> list[tuple[Path, tuple[int, int]]]:
@@ -149,3 +230,21 @@ class Replay:
             if match and int(match.group(1)) == stream:
                 found.append((path, (int(match.group(2)), int(match.group(3)))))
         return sorted(found, key=lambda item: item[1])
+
+
+def _open_map(path: Path, shape: tuple[int, ...], dtype: Any, fill: int | None = None) -> np.memmap:
+    """An ``.npy`` memory map of ``shape``: reopened when it exists with that layout, else created sparse."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    dtype = np.dtype(dtype)
+    if path.exists():
+        try:
+            array = np.load(path, mmap_mode="r+")
+        except ValueError:
+            array = None
+        if array is not None and array.shape == tuple(shape) and array.dtype == dtype:
+            return array
+        del array
+    array = np.lib.format.open_memmap(path, mode="w+", dtype=dtype, shape=tuple(shape))
+    if fill is not None:
+        array[:] = fill
+    return array

@@ -3,11 +3,15 @@
 Layout (``step`` is always env steps, i.e. frames after action repeat)::
 
     run.json        algo, task, suite, seed, preset, config, versions, status, env_steps, budget
-    eval.csv        step,return,episodes      (mode-policy evaluations)
+    eval.csv        step,return,episodes,std,seed  (mode-policy evaluations; return is the mean)
+    eval_checkpoint.csv  evaluations by ``md-bench eval`` (never truncated)
+    videos/         evaluation and open-loop videos (run.video_every, run.openloop_every)
+    wandb_id.txt    the W&B run id (only with --wandb)
     scores.csv      step,return,length        (every training episode)
     metrics.jsonl   one JSON object per log interval (losses, diagnostics)
     tb/             TensorBoard events
     checkpoint/     agent.pt, state.json (counters, RNG, log sizes); replay/ holds the replay chunks
+                    (store=memory) or its memory-mapped arrays replay/store/*.npy (store=disk)
 
 Rows are appended and flushed as they happen. A checkpoint records each log's size in bytes; resuming
 truncates the logs back to those sizes, so no row is duplicated or missing.
@@ -46,7 +50,7 @@ __all__ = [
 
 #: Append-only logs and their CSV headers (None: JSON lines).
 LOGS: dict[str, tuple[str, ...] | None] = {
-    "eval.csv": ("step", "return", "episodes"),
+    "eval.csv": ("step", "return", "episodes", "std", "seed"),  # seed: md-bench eval repeats it
     "scores.csv": ("step", "return", "length"),
     "metrics.jsonl": None,
     "episodes.jsonl": None,  # one row per training episode: step, return, length and the env's episode_stats
@@ -79,6 +83,11 @@ class AppendLog:
     def __init__(self, path: Path, header: tuple[str, ...] | None):
         self.path, self.header = path, header
         new = not path.exists() or path.stat().st_size == 0
+        if not new and header:  # a log started by an older version keeps its own columns
+            with open(path) as handle:
+                existing = tuple(handle.readline().strip().split(","))
+            if set(existing) <= set(header):
+                self.header = existing
         self._handle = open(path, "a", newline="")  # noqa: SIM115 - kept open for the run's lifetime
         if new and header:
             self._handle.write(",".join(header) + "\n")
@@ -149,8 +158,23 @@ class RunDir:
                     handle.truncate(min(sizes.get(name, 0), path.stat().st_size))
 
 
-#: Keys that may change when a run is resumed (they do not change what is computed).
-RESUMABLE_KEYS = ("run.progress", "run.device", "run.tensorboard", "run.steps")
+#: Keys that may change when a run is resumed (they do not change what is computed: videos and open-loop
+#: predictions run in forked RNGs, evaluation too).
+RESUMABLE_KEYS = (
+    "run.progress",
+    "run.device",
+    "run.tensorboard",
+    "run.steps",
+    "run.video_every",
+    "run.video_format",
+    "run.openloop_every",
+    "run.openloop_context",
+    "run.openloop_horizon",
+    "run.openloop_samples",
+    "run.wandb",
+    "run.wandb_project",
+    "run.wandb_entity",
+)
 # ``run.steps`` may grow: a finished run asked for a larger budget continues from its final checkpoint.
 
 

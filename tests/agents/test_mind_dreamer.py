@@ -281,3 +281,10 @@ def test_md_kill_and_resume_through_train(tmp_path, monkeypatch):
     assert [r["updates"] for r in rows] == [r["updates"] for r in ref]  # no row missing or duplicated
     assert all(math.isfinite(r["loss/generator"]) and math.isfinite(r["loss/rvf"]) for r in rows)
     assert reference.status == resumed.status == "done"
+
+
+def test_md_learns_sign_match(tmp_path):
+    """The whole MD update (half the imagination starts generated) still learns the probe task."""
+    result = train(resolve_config("md", "tiny", "sign_match", FAST), tmp_path / "run")
+    assert result.status == "done"
+    assert result.last_eval >= 15.0, f"eval return {result.last_eval} (optimal 20, random 0)"

@@ -1,0 +1,42 @@
+"""``md-bench study three-ring``: one-line user errors, and a dry run that writes nothing."""
+
+import pytest
+
+from md_bench import agents
+from md_bench.cli import main
+from md_bench.errors import UserError
+
+
+def test_an_algo_missing_from_the_registry_is_one_line(monkeypatch, tmp_path, capsys):
+    real_get = agents.get
+
+    def without_md(algo):
+        if algo == "md":
+            raise UserError(f"unknown algo {algo!r}; known: dreamerv3")
+        return real_get(algo)
+
+    monkeypatch.setattr(agents, "get", without_md)
+    code = main(["study", "three-ring", "--budget", "smoke", "--algos", "md", "--runs", str(tmp_path / "r"),
+                 "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err == "md-bench: error: unknown algo 'md'; known: dreamerv3\n"
+    assert not (tmp_path / "r").exists() and not (tmp_path / "o").exists()
+
+
+def test_unknown_budget_is_refused(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["study", "three-ring", "--budget", "huge"])
+    assert exit_info.value.code == 2
+    assert "invalid choice: 'huge'" in capsys.readouterr().err
+
+
+def test_dry_run_lists_every_run_and_the_sweep_command(tmp_path, capsys):
+    code = main(["study", "three-ring", "--budget", "cpu", "--algos", "dreamerv3", "--seeds", "3,",
+                 "--runs", str(tmp_path / "r"), "--out", str(tmp_path / "o"), "--dry-run"])
+    out = capsys.readouterr().out
+    assert code == 0
+    assert "1 runs: 1 to start" in out and "dreamerv3/three_ring/seed_3" in out
+    assert "run.steps=25000" in out and "env.obs=state" in out
+    assert "md-bench run --algo dreamerv3 --env three_ring --preset tiny --seeds 3," in out
+    assert not (tmp_path / "r").exists() and not (tmp_path / "o").exists()
