@@ -62,15 +62,15 @@ BUDGETS: dict[str, StudyBudget] = {
         ),
         StudyBudget(
             name="cpu",
-            description="about 15 min per run on one core: 20,000 env steps (40 episodes) of state "
-            "observations, tiny preset, batch 8 x 32, train ratio 48 (3,562 updates)",
+            description="about 15 min per run on a shared core: 15,000 env steps (30 episodes) of state "
+            "observations, tiny preset, batch 8 x 32, train ratio 40 (2,187 updates)",
             preset="tiny",
             obs="state",
-            steps=20_000,
+            steps=15_000,
             seeds=5,
             run_settings=(
                 "run.device=cpu", "replay.batch_size=8", "replay.batch_length=32", "run.prefill=1000",
-                "run.train_ratio=48", "run.eval_every=5000", "run.eval_episodes=2",
+                "run.train_ratio=40", "run.eval_every=5000", "run.eval_episodes=2",
                 "run.checkpoint_every=5000", "run.log_every=50", "run.starts_every=250", *_QUIET,
             ),
             jobs=2,
