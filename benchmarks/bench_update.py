@@ -1,8 +1,9 @@
-"""Seconds per DreamerV3 training update on CPU, and the figures of docs/backbone.md.
+"""Seconds per training update on CPU of any registered agent, and the figures of docs/backbone.md.
 
     python benchmarks/bench_update.py                                   # small and paper, fp32 and bf16
     python benchmarks/bench_update.py --presets small --precision fp32 --updates 5
     python benchmarks/bench_update.py --threads 2 --batch 16 --length 64
+    python benchmarks/bench_update.py --presets small --precision fp32 --algos dreamerv3,plan2explore
 
 One update = world-model step on a random replay batch (64x64x3 uint8 images, 6-dim continuous actions)
 + 15-step imagination from all B x T posterior states + actor and critic steps. Each (preset, precision)
@@ -10,6 +11,8 @@ runs in its own process (so the RSS high-water mark is its own): build, ``--warm
 ``--updates`` timed updates (median reported), then one update under
 ``torch.utils.flop_counter.FlopCounterMode`` (FLOPs of matmuls and convolutions, forward and backward).
 Every run uses the same seed and batch, so the losses after the timed updates compare fp32 with bf16.
+``--algos`` names agents of ``md_bench.agents`` (default dreamerv3); each (algo, preset, precision) gets its
+own process, and with several algos the last lines give each one's median relative to the first algo's.
 """
 
 from __future__ import annotations
@@ -55,25 +58,39 @@ def _random_batch(batch: int, length: int, seed: int) -> dict[str, Any]:
             "is_terminal": torch.zeros(batch, length, dtype=torch.bool)}
 
 
+def _param_parts(agent: Any) -> dict[str, int]:
+    """Parameter counts: world model, then actor and critic of each imagination learner, then the rest."""
+    names = {"wm": "world_model"}
+    parts: dict[str, int] = {}
+    for name, module in agent.named_children():
+        if hasattr(module, "actor") and hasattr(module, "critics"):  # an ActorCritic
+            prefix = "" if name == "ac" else f"{name}."
+            parts[f"{prefix}actor"] = sum(p.numel() for p in module.actor.parameters())
+            parts[f"{prefix}critic"] = sum(p.numel() for p in module.critics.parameters())
+        else:
+            parts[names.get(name, name)] = sum(p.numel() for p in module.parameters())
+    return parts
+
+
 def worker(preset: str, precision: str, updates: int, warmup: int, threads: int, batch: int, length: int,
-           seed: int) -> dict[str, Any]:
-    """Figures of one (preset, precision) in this process."""
+           seed: int, algo: str = "dreamerv3") -> dict[str, Any]:
+    """Figures of one (algo, preset, precision) in this process."""
     import gymnasium as gym
     import numpy as np
     import torch
     from torch.utils.flop_counter import FlopCounterMode
 
-    from md_bench.agents.dreamerv3 import DreamerV3, DreamerV3Config
+    from md_bench import agents
 
     torch.set_num_threads(threads)
-    cfg = DreamerV3Config.preset(preset)
+    agent_cls, config_cls = agents.get(algo)
+    cfg = config_cls.preset(preset)
     cfg.precision = precision
     torch.manual_seed(seed)
     obs_space = gym.spaces.Box(0, 255, (64, 64, 3), np.uint8)
-    agent = DreamerV3(cfg, obs_space, gym.spaces.Box(-1, 1, (6,), np.float32), torch.device("cpu"))
+    agent = agent_cls(cfg, obs_space, gym.spaces.Box(-1, 1, (6,), np.float32), torch.device("cpu"))
     data = _random_batch(batch, length, seed)
-    parts = {"world_model": agent.wm, "actor": agent.ac.actor, "critic": agent.ac.critics}
-    params = {name: sum(p.numel() for p in module.parameters()) for name, module in parts.items()}
+    params = _param_parts(agent)
     first = time.perf_counter()
     for _ in range(warmup):
         agent.update(data)
@@ -87,14 +104,15 @@ def worker(preset: str, precision: str, updates: int, warmup: int, threads: int,
     counter = FlopCounterMode(display=False)
     with counter:
         agent.update(data)
-    return {"preset": preset, "precision": precision, "threads": threads, "seconds": statistics.median(times),
+    return {"algo": algo, "preset": preset, "precision": precision, "threads": threads,
+            "seconds": statistics.median(times),
             "times": times, "warmup_seconds": first, "flops": counter.get_total_flops(), "params": params,
             "peak_rss_gb": peak_kb / 2**20, "losses": {k: float(metrics[k]) for k in LOSSES if k in metrics},
             "updates_done": warmup + updates}
 
 
-def _run_worker(args: argparse.Namespace, preset: str, precision: str) -> dict[str, Any]:
-    spec = json.dumps({"preset": preset, "precision": precision, "updates": args.updates,
+def _run_worker(args: argparse.Namespace, algo: str, preset: str, precision: str) -> dict[str, Any]:
+    spec = json.dumps({"algo": algo, "preset": preset, "precision": precision, "updates": args.updates,
                        "warmup": args.warmup, "threads": args.threads, "batch": args.batch,
                        "length": args.length, "seed": args.seed})
     cmd = [sys.executable, "-m", __spec__.name] if __spec__ is not None else [sys.executable, __file__]
@@ -105,6 +123,9 @@ def _run_worker(args: argparse.Namespace, preset: str, precision: str) -> dict[s
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--presets", default="small,paper", help="comma-separated: tiny, small, paper")
+    parser.add_argument("--preset", dest="presets", help="alias of --presets")
+    parser.add_argument("--algos", default="dreamerv3",
+                        help="comma-separated agent names (dreamerv3, dreamerv2, plan2explore, md, ...)")
     parser.add_argument("--precision", default="fp32,bf16", help="comma-separated: fp32, bf16")
     parser.add_argument("--updates", type=int, default=3, help="timed updates per run (median reported)")
     parser.add_argument("--warmup", type=int, default=1, help="untimed updates before the timed ones")
@@ -119,6 +140,14 @@ def main() -> None:
         return
     import torch
 
+    from md_bench import agents
+
+    algos = args.algos.split(",")
+    for algo in algos:
+        try:
+            agents.get(algo)
+        except agents.UserError as error:
+            parser.error(str(error))
     torch.set_num_threads(args.threads)
     precisions = args.precision.split(",")
     peak = {p: _matmul_gflops(p) for p in precisions}
@@ -126,26 +155,46 @@ def main() -> None:
           f"{args.warmup} warm-up + {args.updates} timed updates + 1 counted; "
           f"load average at start {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     print("matmul 2048^3: " + ", ".join(f"{p} {g:.0f} GFLOP/s" for p, g in peak.items()))
-    header = (f"{'preset':7} {'prec':5} {'s/update':>9} {'min':>7} {'max':>7} {'params M':>9} {'TFLOP':>7} "
-              f"{'GFLOP/s':>8} {'% fp32 mm':>9} {'peak GB':>8}")
+    header = (f"{'algo':12} {'preset':7} {'prec':5} {'s/update':>9} {'min':>7} {'max':>7} {'params M':>9} "
+              f"{'TFLOP':>7} {'GFLOP/s':>8} {'% fp32 mm':>9} {'peak GB':>8}")
     print(header)
-    results: dict[tuple[str, str], dict[str, Any]] = {}
-    for preset in args.presets.split(","):
-        for precision in precisions:
-            r = _run_worker(args, preset, precision)
-            results[preset, precision] = r
-            gflops = r["flops"] / r["seconds"] / 1e9
-            share = 100 * gflops / peak.get("fp32", _matmul_gflops("fp32"))
-            print(f"{preset:7} {precision:5} {r['seconds']:9.2f} {min(r['times']):7.2f} "
-                  f"{max(r['times']):7.2f} {sum(r['params'].values()) / 1e6:9.2f} {r['flops'] / 1e12:7.3f} "
-                  f"{gflops:8.0f} {share:9.0f} {r['peak_rss_gb']:8.2f}", flush=True)
+    results: dict[tuple[str, str, str], dict[str, Any]] = {}
+    for algo in algos:
+        for preset in args.presets.split(","):
+            for precision in precisions:
+                _print_row(results, _run_worker(args, algo, preset, precision), peak)
     print(f"load average at the end (1, 5, 15 min): {', '.join(f'{x:.2f}' for x in os.getloadavg())}")
-    for preset in args.presets.split(","):
-        r = results[preset, precisions[0]]
-        print(f"\n{preset}: params " + ", ".join(f"{k} {v / 1e6:.2f} M" for k, v in r["params"].items()))
+    for algo in algos:
+        _print_details(results, algo, args.presets.split(","), precisions)
+    if len(algos) > 1:
+        print(f"\ns/update relative to {algos[0]} (median / median):")
+        for preset in args.presets.split(","):
+            for precision in precisions:
+                base = results[algos[0], preset, precision]["seconds"]
+                ratios = [f"{a} {results[a, preset, precision]['seconds'] / base:.2f}x" for a in algos]
+                print(f"  {preset} {precision}: {', '.join(ratios)}")
+
+
+def _print_row(results: dict[tuple[str, str, str], dict[str, Any]], r: dict[str, Any],
+               peak: dict[str, float]) -> None:
+    algo, preset, precision = r["algo"], r["preset"], r["precision"]
+    results[algo, preset, precision] = r
+    gflops = r["flops"] / r["seconds"] / 1e9
+    share = 100 * gflops / peak.get("fp32", _matmul_gflops("fp32"))
+    print(f"{algo:12} {preset:7} {precision:5} {r['seconds']:9.2f} {min(r['times']):7.2f} "
+          f"{max(r['times']):7.2f} {sum(r['params'].values()) / 1e6:9.2f} {r['flops'] / 1e12:7.3f} "
+          f"{gflops:8.0f} {share:9.0f} {r['peak_rss_gb']:8.2f}", flush=True)
+
+
+def _print_details(results: dict[tuple[str, str, str], dict[str, Any]], algo: str, presets: list[str],
+                   precisions: list[str]) -> None:
+    for preset in presets:
+        r = results[algo, preset, precisions[0]]
+        counts = ", ".join(f"{k} {v / 1e6:.2f} M" for k, v in r["params"].items())
+        print(f"\n{algo} {preset}: params {counts}")
         if ("fp32" in precisions) and ("bf16" in precisions):
-            a, b = results[preset, "fp32"], results[preset, "bf16"]
-            print(f"{preset}: bf16 speed-up {a['seconds'] / b['seconds']:.2f}x; "
+            a, b = results[algo, preset, "fp32"], results[algo, preset, "bf16"]
+            print(f"{algo} {preset}: bf16 speed-up {a['seconds'] / b['seconds']:.2f}x; "
                   f"metrics after {a['updates_done']} identical updates (fp32 | bf16 | rel. diff):")
             for key in a["losses"]:
                 x, y = a["losses"][key], b["losses"][key]

@@ -24,6 +24,7 @@ class DecoderConfig:
     cnn_depth: int = 32  # channels of the last hidden transposed conv; doubled towards the input (256 at 4x4)
     cnn_kernels: tuple[int, ...] = (4, 4, 4, 4)  # one stride-2 transposed conv per entry
     cnn_padding: str = "same"  # "same" doubles the resolution exactly (V3); "valid" starts from 1x1 (V2)
+    cnn_start_channels: int = 0  # channels of the linear input grid; 0: 2^(n-1) cnn_depth (V3); V2: 32 depth
     mlp_units: int = 1024  # width of the vector decoder
     mlp_layers: int = 5  # depth of the vector decoder
     image_dist: str = "mse"  # "mse": squared error summed over pixels (V3); "gaussian": Normal(mu, 1) (V2)
@@ -34,14 +35,18 @@ class DecoderConfig:
 
 
 class CNNDecoder(nn.Module):
-    """Linear to a minres x minres x (2^(n-1) depth) grid, then n stride-2 transposed convs to the image."""
+    """Linear to a minres x minres x (2^(n-1) depth) grid, then n stride-2 transposed convs to the image.
+
+    ``cnn_start_channels`` widens that grid: DreamerV2 projects to 1 x 1 x (32 depth) before its first
+    transposed conv (1536 channels at depth 48).
+    """
 
     def __init__(self, feat_dim: int, shape: tuple[int, int, int], cfg: DecoderConfig):
         super().__init__()
         height, width, channels = shape
         stages = len(cfg.cnn_kernels)
         self.minres = height // 2**stages if cfg.cnn_padding == "same" else 1
-        self.start_ch = cfg.cnn_depth * 2 ** (stages - 1)
+        self.start_ch = cfg.cnn_start_channels or cfg.cnn_depth * 2 ** (stages - 1)
         self.inp = init_(nn.Linear(feat_dim, self.minres * self.minres * self.start_ch))
         layers: list[nn.Module] = []
         in_ch = self.start_ch
@@ -68,9 +73,25 @@ class CNNDecoder(nn.Module):
         """[..., F] -> [..., H, W, C]."""
         batch = feat.shape[:-1]
         x = self.inp(feat.reshape(-1, feat.shape[-1]))
-        x = x.reshape(-1, self.minres, self.minres, self.start_ch).permute(0, 3, 1, 2)  # channels_last view
-        x = self.net(x)
+        if self.minres == 1 and self.net[0].padding == (0, 0):
+            x = self.net[1:](self._first_from_1x1(x))
+        else:
+            x = x.reshape(-1, self.minres, self.minres, self.start_ch).permute(0, 3, 1, 2)  # channels_last
+            x = self.net(x)
         return x.permute(0, 2, 3, 1).reshape(*batch, *self.shape)
+
+    def _first_from_1x1(self, x: torch.Tensor) -> torch.Tensor:
+        """The first transposed conv on a 1 x 1 grid (V2) as the one matmul it is: [N, C] -> [N, C', k, k].
+
+        Same maths as ``self.net[0]`` (each output pixel is one kernel tap times the single input pixel);
+        torch's ConvTranspose2d kernel runs this shape about 5x slower on CPU.
+        """
+        conv = self.net[0]
+        out = x @ conv.weight.flatten(1).to(x.dtype)  # weight [C, C', k, k]
+        out = out.reshape(x.shape[0], *conv.weight.shape[1:])
+        if conv.bias is not None:
+            out = out + conv.bias.to(out.dtype)[:, None, None]
+        return out.contiguous(memory_format=torch.channels_last)
 
 
 class MLPDecoder(nn.Module):

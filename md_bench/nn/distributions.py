@@ -22,6 +22,7 @@ __all__ = [
     "Gaussian",
     "OneHotCategorical",
     "SymlogMSE",
+    "TruncatedNormal",
     "TwoHot",
     "symexp_bins",
     "symlog_bins",
@@ -128,6 +129,79 @@ class Gaussian(Distribution):
     def entropy(self) -> torch.Tensor:
         """Normal entropy summed over event dims."""
         return _sum_last(0.5 + 0.5 * math.log(2 * math.pi) + torch.log(self.std), self.event_ndims)
+
+
+def _std_normal_log_pdf(z: torch.Tensor) -> torch.Tensor:
+    return -0.5 * z**2 - 0.5 * math.log(2 * math.pi)
+
+
+class TruncatedNormal(Distribution):
+    """Normal(loc, std) truncated to [low, high]: DreamerV2's continuous actor, TruncNormal(tanh mu, sigma).
+
+    Samples are reparameterised by the inverse CDF, x = loc + std * Phi^-1(Phi(alpha) + u Z) with
+    alpha, beta the standardised bounds and Z = Phi(beta) - Phi(alpha). The CDF arithmetic runs in float64,
+    and an upper-half draw is taken from the mirrored tail, -Phi^-1(Phi(-beta) + (1 - u) Z), so both tails
+    keep full precision (the design assumes ``loc`` inside [low, high], as tanh guarantees). As in V2's
+    ``TruncNormalDist``, samples are clipped to [low + clip, high - clip] with a straight-through gradient.
+    ``mode`` is clip(loc) (TFP's TruncatedNormal mode, V2's eval action); ``pred()`` is the truncated mean.
+    """
+
+    def __init__(self, loc: torch.Tensor, std: torch.Tensor, low: float = -1.0, high: float = 1.0,
+                 clip: float = 1e-6, event_ndims: int = 0):
+        self.loc = loc.float()
+        self.std = torch.as_tensor(std, device=self.loc.device).float().expand_as(self.loc)
+        self.low, self.high, self.clip = low, high, clip
+        self.event_ndims = event_ndims
+        loc64, std64 = self.loc.double(), self.std.double()
+        self._alpha = (low - loc64) / std64
+        self._beta = (high - loc64) / std64
+        self._below = torch.special.ndtr(self._alpha)  # mass below low
+        self._above = torch.special.ndtr(-self._beta)  # mass above high
+        self._mass = (1.0 - self._below - self._above).clamp(min=1e-300)  # Z
+
+    @property
+    def mode(self) -> torch.Tensor:
+        """clip(loc, low, high)."""
+        return self.loc.clamp(self.low, self.high)
+
+    def pred(self) -> torch.Tensor:
+        """The mean of the truncated distribution, loc + std (phi(alpha) - phi(beta)) / Z."""
+        pdf_a = _std_normal_log_pdf(self._alpha).exp()
+        pdf_b = _std_normal_log_pdf(self._beta).exp()
+        return (self.loc.double() + self.std.double() * (pdf_a - pdf_b) / self._mass).float()
+
+    def sample(self) -> torch.Tensor:
+        """A reparameterised draw in [low + clip, high - clip]."""
+        u = torch.rand_like(self._mass)
+        tiny = torch.finfo(torch.float64).tiny
+        lower_cdf = (self._below + u * self._mass).clamp(tiny, 1.0)
+        upper_cdf = (self._above + (1.0 - u) * self._mass).clamp(tiny, 1.0)
+        use_lower = lower_cdf <= upper_cdf
+        # Each branch sees 0.5 where it is not selected, so the unused one has a finite gradient (no NaN).
+        z_lower = torch.special.ndtri(torch.where(use_lower, lower_cdf, 0.5))
+        z_upper = -torch.special.ndtri(torch.where(use_lower, 0.5, upper_cdf))
+        z = torch.where(use_lower, z_lower, z_upper)
+        x = (self.loc.double() + self.std.double() * z).float()
+        if self.clip:
+            clipped = x.clamp(self.low + self.clip, self.high - self.clip)
+            x = x + (clipped - x).detach()
+        return x
+
+    def log_prob(self, x: torch.Tensor) -> torch.Tensor:
+        """Truncated log-density summed over event dims (-inf outside [low, high])."""
+        z = (x.float() - self.loc) / self.std
+        logp = _std_normal_log_pdf(z) - torch.log(self.std) - torch.log(self._mass).float()
+        inside = (x >= self.low) & (x <= self.high)
+        return _sum_last(torch.where(inside, logp, torch.full_like(logp, -math.inf)), self.event_ndims)
+
+    def entropy(self) -> torch.Tensor:
+        """log(sqrt(2 pi e) std Z) + (alpha phi(alpha) - beta phi(beta)) / (2 Z), summed over event dims."""
+        alpha, beta, mass = self._alpha, self._beta, self._mass
+        pdf_a = _std_normal_log_pdf(alpha).exp()
+        pdf_b = _std_normal_log_pdf(beta).exp()
+        ent = (0.5 * math.log(2 * math.pi * math.e) + torch.log(self.std.double()) + torch.log(mass)
+               + (alpha * pdf_a - beta * pdf_b) / (2 * mass))
+        return _sum_last(ent.float(), self.event_ndims)
 
 
 # --- two-hot over bins (DreamerV3 Sec. 2, "critic learning" / reward head) ----------------------------------

@@ -1,0 +1,263 @@
+"""Plan2Explore: presets, which learner sees which reward, who acts, the zero-shot phase, resume."""
+
+import copy
+import json
+
+import pytest
+import torch
+
+from md_bench import agents
+from md_bench.agents.plan2explore import Plan2Explore, Plan2ExploreConfig
+from md_bench.config import apply_overrides, from_dict, to_dict
+from md_bench.errors import UserError
+from md_bench.training import resolve_config, train
+from md_bench.training.run_dir import RunDir
+
+from .test_dreamerv3_agent import BOX, DISCRETE, IMAGE, VECTOR, random_batch
+
+
+def make_agent(obs_space=VECTOR, act_space=BOX, seed=0, **overrides):
+    torch.manual_seed(seed)
+    cfg = apply_overrides(Plan2ExploreConfig.preset("tiny"), [f"{k}={v}" for k, v in overrides.items()])
+    return Plan2Explore(cfg, obs_space, act_space, torch.device("cpu"))
+
+
+def params(module):
+    return [p.detach().clone() for p in module.parameters()]
+
+
+def same(module, snap):
+    return all(torch.equal(p, q) for p, q in zip(module.parameters(), snap, strict=True))
+
+
+def test_registry_presets_and_validation():
+    assert agents.get("plan2explore") == (Plan2Explore, Plan2ExploreConfig)
+    cfg = Plan2ExploreConfig.preset("paper")
+    ens = cfg.ensemble
+    assert (ens.members, ens.layers, ens.units, ens.act, ens.target, ens.action_cond) == (
+        10, 4, 400, "elu", "stoch", True)
+    assert (ens.disagreement, cfg.intr_scale, cfg.extr_scale, cfg.acting) == ("std", 1.0, 0.0, "explore")
+    assert cfg.task == cfg.explore and cfg.task.actor.dist == "trunc_normal"  # both DreamerV2 learners
+    assert cfg.world_model.kl.dyn_scale == 0.8 and cfg.world_model.rssm.deter == 200
+    assert from_dict(Plan2ExploreConfig, to_dict(cfg)) == cfg
+    with pytest.raises(UserError, match="acting='random' is not allowed; choose one of: explore, task, mix"):
+        apply_overrides(cfg, ["acting=random"])
+    with pytest.raises(UserError, match="agent.explore.retnorm='x' is not allowed"):
+        apply_overrides(cfg, ["explore.retnorm=x"])
+    with pytest.raises(UserError, match="members must be at least 2"):
+        apply_overrides(cfg, ["ensemble.members=1"])
+
+
+@pytest.mark.parametrize("obs_space,act_space", [(IMAGE, BOX), (VECTOR, DISCRETE)])
+def test_update_trains_every_part_with_finite_metrics(obs_space, act_space):
+    agent = make_agent(obs_space, act_space)
+    parts = {name: params(getattr(agent, name)) for name in ("wm", "ensemble", "ac", "explore_ac")}
+    metrics = agent.update(random_batch(obs_space, act_space))
+    for key in ("loss/world_model", "loss/ensemble", "loss/actor", "loss/critic", "loss/explore_actor",
+                "loss/explore_critic", "explore/reward/imagined", "grad_norm/ensemble"):
+        assert key in metrics, key
+    assert all(v.ndim == 0 and torch.isfinite(v) and not v.requires_grad for v in metrics.values())
+    assert all(not same(getattr(agent, name), snap) for name, snap in parts.items())
+    assert float(metrics["explore/reward/imagined"]) > 0  # members disagree from their random init
+    ens_params = {id(p) for p in agent.ensemble.parameters()}
+    assert {id(p) for p in agent.ensemble_opt.params} == ens_params  # the optimiser holds the ensemble only
+
+
+@pytest.mark.parametrize("target,action_cond,dim",
+                         [("deter", False, 64), ("feat", True, 128), ("embed", True, 64)])
+def test_other_ensemble_targets(target, action_cond, dim):
+    agent = make_agent(**{"ensemble.target": target, "ensemble.action_cond": action_cond})
+    assert agent.ensemble.members[0].out.out_features == dim
+    assert agent.ensemble.members[0].net[0][0].in_features == 128 + (6 if action_cond else 0)  # feat, a
+    agent.update(random_batch(VECTOR, BOX))
+    agent.update(random_batch(VECTOR, BOX, seed=1))
+
+
+def test_the_ensemble_learns_next_latent_from_state_and_action_of_the_batch(monkeypatch):
+    agent = make_agent()
+    before = copy.deepcopy(agent.wm)  # the world model as the update's loss saw it
+    data = random_batch(VECTOR, BOX)
+    data["is_first"][1, 4] = True  # an episode starts inside row 1
+    seen = {}
+    real = agent.ensemble.loss
+
+    def spy(inputs, target, mask=None):
+        seen.update(inputs=inputs, target=target, mask=mask)
+        return real(inputs, target, mask)
+
+    monkeypatch.setattr(agent.ensemble, "loss", spy)
+    torch.manual_seed(1)
+    agent.update(data)
+    torch.manual_seed(1)
+    with torch.no_grad():
+        post, _, _ = before.observe(data)
+    feat_dim = agent.wm.feat_dim
+    torch.testing.assert_close(seen["inputs"][..., :feat_dim], post.feat()[:, :-1].detach())
+    torch.testing.assert_close(seen["inputs"][..., feat_dim:], data["action"][:, :-1])  # a_t taken at o_t
+    torch.testing.assert_close(seen["target"], post.stoch.flatten(-2)[:, 1:])  # z_{t+1}
+    assert seen["mask"].shape == (2, 7) and not bool(seen["mask"][1, 3]) and int((~seen["mask"]).sum()) == 1
+
+
+def test_intrinsic_reward_reaches_only_the_exploration_learner():
+    data = random_batch(VECTOR, BOX)
+    results = []
+    for noise in (0.0, 0.5):
+        agent = make_agent()
+        with torch.no_grad():
+            for p in agent.ensemble.parameters():
+                p.add_(noise * torch.randn_like(p))  # a different disagreement everywhere
+        torch.manual_seed(7)
+        metrics = agent.update(data)
+        results.append((agent, metrics))
+    (a, ma), (b, mb) = results
+    for name in ("wm", "ac"):  # world model and task actor-critic: bit-identical
+        for p, q in zip(getattr(a, name).parameters(), getattr(b, name).parameters(), strict=True):
+            assert torch.equal(p, q), name
+    for key in ("loss/actor", "loss/critic", "reward/imagined", "return/mean"):
+        assert torch.equal(ma[key], mb[key]), key
+    assert not torch.equal(ma["explore/reward/imagined"], mb["explore/reward/imagined"])
+    moved = [not torch.equal(p, q) for p, q in zip(a.explore_ac.actor.parameters(),
+                                                   b.explore_ac.actor.parameters(), strict=True)]
+    assert all(moved)  # the exploration actor's update depends on the ensemble in every layer
+
+
+def test_reward_gradient_flows_from_disagreement_to_the_exploration_actor_only():
+    agent = make_agent()
+    start = agent.wm.rssm.initial(4)
+    actor = agent.explore_ac.actor
+    states, actions = agent.wm.imagine(start, lambda s: actor(s.feat().detach()).sample(), 3)
+    from md_bench.nn.actor_critic import Trajectory
+
+    traj = Trajectory(states, states.feat(), actions, torch.ones(4, 4), torch.ones(4, 4))
+    reward = agent._explore_reward(traj)
+    assert reward.shape == (3, 4)
+    grads = torch.autograd.grad(reward.sum(), list(actor.parameters()) + list(agent.ac.actor.parameters()),
+                                allow_unused=True)
+    n = len(list(actor.parameters()))
+    assert all(g is not None and float(g.abs().sum()) > 0 for g in grads[:n])
+    assert all(g is None for g in grads[n:])
+
+
+def _act(agent, obs, first, state, mode=False, seed=3):
+    torch.manual_seed(seed)
+    return agent.act(obs, first, state, mode=mode)
+
+
+def _expected(agent, actor, obs, first, state, sample, seed=3):
+    torch.manual_seed(seed)
+    with torch.no_grad():
+        post, _ = agent.wm.rssm.obs_step(state.latent, state.action, agent.wm.encode(obs), first)
+        dist = actor(post.feat())
+        return actor.env_action(dist.sample() if sample else dist.mode)
+
+
+def test_exploration_policy_collects_and_the_task_policy_is_evaluated():
+    obs, first = torch.randn(3, 5), torch.ones(3, dtype=torch.bool)
+    agent = make_agent()
+    state = agent.init_policy_state(3)
+    action, new = _act(agent, obs, first, state)
+    torch.testing.assert_close(action, _expected(agent, agent.explore_ac.actor, obs, first, state, True))
+    assert bool(new.explore.all()) and agent.policy_steps == 3
+    action, _ = _act(agent, obs, first, state, mode=True)  # the evaluation path
+    torch.testing.assert_close(action, _expected(agent, agent.ac.actor, obs, first, state, False))
+    assert agent.policy_steps == 3  # evaluation steps do not count
+    task = make_agent(acting="task")
+    action, new = _act(task, obs, first, state)
+    torch.testing.assert_close(action, _expected(task, task.ac.actor, obs, first, state, True))
+    assert not bool(new.explore.any())
+
+
+def test_mix_draws_the_policy_per_episode_and_explore_until_hands_over():
+    obs = torch.randn(4, 5)
+    agent = make_agent(acting="mix", mix_explore=0.5)
+    torch.manual_seed(0)
+    _, state = agent.act(obs, torch.ones(4, dtype=torch.bool), agent.init_policy_state(4))
+    flags = state.explore.clone()
+    for _ in range(3):  # no episode starts: every env keeps its policy
+        _, state = agent.act(obs, torch.zeros(4, dtype=torch.bool), state)
+        assert torch.equal(state.explore, flags)
+    always = make_agent(acting="mix", mix_explore=1.0)
+    _, s = always.act(obs, torch.ones(4, dtype=torch.bool), always.init_policy_state(4))
+    assert bool(s.explore.all())
+    few_shot = make_agent(explore_until=8)
+    state = few_shot.init_policy_state(4)
+    for step in range(3):
+        _, state = few_shot.act(obs, torch.zeros(4, dtype=torch.bool), state)
+        assert bool(state.explore.all()) == (step < 2)  # 8 policy steps of exploration, then the task policy
+
+
+def test_zero_shot_phase_hides_rewards_from_the_agent():
+    data = random_batch(VECTOR, BOX)
+    agent = make_agent(reward_free_until=1, **{"world_model.optim.weight_decay": 0.0})
+    reward_head, task = params(agent.wm.reward), params(agent.ac)
+    metrics = agent.update(data)
+    assert same(agent.wm.reward, reward_head) and same(agent.ac, task) and agent.ac.updates == 0
+    assert "loss/actor" not in metrics and "loss/explore_actor" in metrics
+    assert agent.wm.cfg.reward_scale == 1.0  # the hidden phase left the config as it was
+    metrics = agent.update(data)  # rewards visible from update reward_free_until on
+    assert not same(agent.wm.reward, reward_head) and agent.ac.updates == 1 and "loss/actor" in metrics
+
+
+def test_state_dict_round_trip_restores_ensemble_learners_and_counters(tmp_path):
+    data = random_batch(VECTOR, BOX)
+    agent = make_agent()
+    agent.update(data)
+    agent.act(torch.randn(2, 5), torch.ones(2, dtype=torch.bool), agent.init_policy_state(2))
+    torch.save(agent.state_dict(), tmp_path / "agent.pt")
+    restored = make_agent(seed=123)
+    restored.load_state_dict(torch.load(tmp_path / "agent.pt", weights_only=False))
+    assert (restored.updates, restored.policy_steps, restored.explore_ac.updates) == (1, 2, 1)
+    torch.manual_seed(5)
+    first = agent.update(data)
+    torch.manual_seed(5)
+    second = restored.update(data)
+    for name in first:
+        assert torch.equal(first[name], second[name]), name
+    for (key, p), q in zip(agent.state_dict().items(), restored.state_dict().values(), strict=True):
+        if isinstance(p, torch.Tensor):
+            assert torch.equal(p, q), key
+
+
+FAST = ["run.steps=300", "run.checkpoint_every=150", "run.eval_every=150", "run.eval_episodes=1",
+        "run.prefill=50", "run.train_ratio=16", "replay.batch_size=4", "replay.batch_length=8",
+        "agent.task.horizon=5", "agent.explore.horizon=5", "run.log_every=10", "run.tensorboard=false",
+        "run.progress=false"]
+
+
+def _rows(path):
+    return [json.loads(line) for line in (path / "metrics.jsonl").read_text().splitlines()]
+
+
+def test_plan2explore_kill_and_resume(tmp_path, monkeypatch):
+    reference = train(resolve_config("plan2explore", "tiny", "sign_match", FAST), tmp_path / "reference")
+    real_update = Plan2Explore.update
+
+    def crashing_update(self, batch):
+        if self.updates == 80:  # past the checkpoint at 150 env steps (50 updates)
+            raise SystemExit("simulated kill")
+        return real_update(self, batch)
+
+    monkeypatch.setattr(Plan2Explore, "update", crashing_update)
+    cfg = resolve_config("plan2explore", "tiny", "sign_match", FAST)
+    with pytest.raises(SystemExit):
+        train(cfg, tmp_path / "run")
+    monkeypatch.setattr(Plan2Explore, "update", real_update)
+    resumed = train(cfg, tmp_path / "run")
+    assert resumed.resumed_from == 150 and resumed.env_steps == 300 and reference.env_steps == 300
+    meta, ref = RunDir(tmp_path / "run").read_meta(), RunDir(tmp_path / "reference").read_meta()
+    assert meta["updates"] == ref["updates"] and meta["status"] == "done"
+    rows, ref_rows = _rows(tmp_path / "run"), _rows(tmp_path / "reference")
+    assert [r["updates"] for r in rows] == [r["updates"] for r in ref_rows], "a metric row missing or doubled"
+    assert all("loss/ensemble" in r and "loss/explore_actor" in r for r in rows)
+    sd = torch.load(tmp_path / "run" / "checkpoint" / "agent.pt", weights_only=False)
+    ref_sd = torch.load(tmp_path / "reference" / "checkpoint" / "agent.pt", weights_only=False)
+    updates = meta["updates"]
+    assert sd["_extra_state"]["updates"] == updates  # counted on from the checkpoint, not from 0
+    steps, ref_steps = sd["_extra_state"]["policy_steps"], ref_sd["_extra_state"]["policy_steps"]
+    assert ref_steps >= 250 and abs(steps - ref_steps) <= 2  # the few-shot clock survived (reset rows aside)
+    # Adam's step count = all updates: the ensemble's and both learners' moments survived the kill.
+    optimisers = [sd["_extra_state"]["ensemble_opt"], sd["ac._extra_state"]["actor_opt"],
+                  sd["ac._extra_state"]["critic_opt"], sd["explore_ac._extra_state"]["actor_opt"],
+                  sd["explore_ac._extra_state"]["critic_opt"]]
+    for opt in optimisers:
+        assert {int(s["step"]) for s in opt["state"].values()} == {updates}
