@@ -127,10 +127,12 @@ def test_registry_has_the_variants_and_ablations():
         assert agent_cls is MindDreamer
         assert getattr(config_cls.preset("tiny").md, field) == value, name
     paper = MindDreamerConfig.preset("paper").md
-    assert (paper.temperature, paper.contrast_scale, paper.cycle_scale, paper.dyn_scale) == (0.1, 1.0, 0.1, 0.01)
+    scales = (paper.temperature, paper.contrast_scale, paper.cycle_scale, paper.dyn_scale)
+    assert scales == (0.1, 1.0, 0.1, 0.01)
     assert (paper.weight_replay, paper.weight_generated, paper.weight_cross, paper.weight_elite) == (
         1.0, 0.4, 0.2, 1.2)
-    assert (paper.k, paper.target_every, paper.target_fraction, paper.eta, paper.beta) == (15, 100, 0.05, 1, 1)
+    relay = (paper.k, paper.target_every, paper.target_fraction, paper.eta, paper.beta)
+    assert relay == (15, 100, 0.05, 1, 1)
     assert (paper.generator.enc_layers, paper.generator.dyn_layers) == (2, 2)
     with pytest.raises(UserError, match="agent.md.contrast='margin' is not allowed; choose one of: infonce"):
         apply_overrides(MindDreamerConfig.preset("tiny"), ["md.contrast=margin"]).validate()
@@ -140,9 +142,10 @@ def test_registry_has_the_variants_and_ablations():
 def test_update_reports_every_term(obs_space, act_space):
     agent = make_md(obs_space, act_space)
     metrics = agent.update(random_batch(obs_space, act_space))
-    for key in ("loss/generator", "loss/contrast", "loss/manifold", "loss/rvf", "loss/ruf", "loss/uncertainty",
-                "loss/epistemic", "md/psi_generated", "md/psi_replay", "md/cycle_err_generated",
-                "md/cycle_err_imagined", "md/gen_share", "loss/world_model", "loss/actor"):
+    for key in ("loss/generator", "loss/contrast", "loss/manifold", "loss/rvf", "loss/ruf",
+                "loss/uncertainty", "loss/epistemic", "md/psi_generated", "md/psi_replay",
+                "md/cycle_err_generated", "md/cycle_err_imagined", "md/gen_share", "loss/world_model",
+                "loss/actor"):
         assert key in metrics and torch.isfinite(metrics[key]), key
     starts = agent.imagination_starts(10)
     assert starts["obs"].shape[0] == 10 and starts["generated"].dtype == bool
@@ -199,7 +202,8 @@ def test_uncertainty_critic_discounts_with_gamma_squared(monkeypatch):
     torch.testing.assert_close(weight[1] / weight[0], torch.full_like(weight[0], 0.81) * (weight[1] > 0))
 
 
-ABLATIONS = [("md_no_rvf", "loss/rvf", ["rvf"]), ("md_no_ruf", "loss/ruf", ["ruf", "uncertainty", "epistemic"]),
+ABLATIONS = [("md_no_rvf", "loss/rvf", ["rvf"]),
+             ("md_no_ruf", "loss/ruf", ["ruf", "uncertainty", "epistemic"]),
              ("md_no_mf", "loss/manifold", [])]
 
 
@@ -275,7 +279,8 @@ def test_md_kill_and_resume_through_train(tmp_path, monkeypatch):
     for name in ("generator.", "rvf_target.", "ruf_target.", "uncertainty_slow.", "epistemic."):
         assert any(key.startswith(name) for key in state), name
     extra = state["_extra_state"]
-    assert extra["updates"] == 50 and {"gen_opt", "relay_opt", "uncertainty_opt", "epistemic_opt"} <= set(extra)
+    assert extra["updates"] == 50
+    assert {"gen_opt", "relay_opt", "uncertainty_opt", "epistemic_opt"} <= set(extra)
     rows = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
     ref = [json.loads(line) for line in (tmp_path / "reference" / "metrics.jsonl").read_text().splitlines()]
     assert [r["updates"] for r in rows] == [r["updates"] for r in ref]  # no row missing or duplicated
