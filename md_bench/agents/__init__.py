@@ -10,8 +10,8 @@ from md_bench.agents.plan2explore import Plan2Explore, Plan2ExploreConfig
 from md_bench.errors import UserError
 
 __all__ = [
-    "ALGOS", "Agent", "DreamerV3", "DreamerV3Config", "MindDreamer", "MindDreamerConfig", "PolicyState",
-    "get",
+    "ALGOS", "Agent", "DreamerV2", "DreamerV2Config", "DreamerV3", "DreamerV3Config", "MindDreamer",
+    "MindDreamerConfig", "Plan2Explore", "Plan2ExploreConfig", "PolicyState", "get",
 ]
 
 _REGISTRY: dict[str, tuple[type, type]] = {
