@@ -5,6 +5,7 @@ import pytest
 from md_bench import agents
 from md_bench.cli import main
 from md_bench.errors import UserError
+from md_bench.study.three_ring import BUDGETS
 
 
 def test_an_algo_missing_from_the_registry_is_one_line(monkeypatch, tmp_path, capsys):
@@ -37,6 +38,6 @@ def test_dry_run_lists_every_run_and_the_sweep_command(tmp_path, capsys):
     out = capsys.readouterr().out
     assert code == 0
     assert "1 runs: 1 to start" in out and "dreamerv3/three_ring/seed_3" in out
-    assert "run.steps=25000" in out and "env.obs=state" in out
+    assert f"run.steps={BUDGETS['cpu'].steps}" in out and "env.obs=state" in out
     assert "md-bench run --algo dreamerv3 --env three_ring --preset tiny --seeds 3," in out
     assert not (tmp_path / "r").exists() and not (tmp_path / "o").exists()
