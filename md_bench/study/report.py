@@ -7,8 +7,6 @@ are rolled out here, for the same seeds and budget.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from md_bench.atomic import atomic_path
 from md_bench.launch.plan import RunSpec
 from md_bench.study.hitting import (
     RINGS,
@@ -202,11 +201,9 @@ def _curve(run: RunData, column: str) -> tuple[np.ndarray, np.ndarray]:
 def _save_png(fig: object, path: Path) -> None:
     import matplotlib.pyplot as plt
 
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
-    os.close(fd)
-    fig.savefig(tmp, dpi=130)  # type: ignore[attr-defined]
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=130)  # type: ignore[attr-defined]
     plt.close(fig)  # type: ignore[arg-type]
-    os.replace(tmp, path)
 
 
 def write_report(budget: StudyBudget, specs: Sequence[RunSpec], out: Path, command: str,
