@@ -1,6 +1,5 @@
 """DreamerV2: its presets, KL balancing, truncated-normal actor, slow critic copy and kill-and-resume."""
 
-import json
 import math
 
 import pytest
@@ -13,8 +12,7 @@ from md_bench.errors import UserError
 from md_bench.nn.actor_critic import Actor
 from md_bench.nn.distributions import TruncatedNormal
 from md_bench.nn.rssm import LatentState, kl_loss
-from md_bench.training import resolve_config, train
-from md_bench.training.run_dir import RunDir
+from tests.resume import kill_and_resume
 
 from .test_dreamerv3_agent import BOX, DISCRETE, IMAGE, VECTOR, random_batch
 
@@ -153,30 +151,11 @@ FAST = ["run.steps=400", "run.checkpoint_every=200", "run.eval_every=200", "run.
         "agent.actor_critic.horizon=5", "run.log_every=10", "run.tensorboard=false", "run.progress=false"]
 
 
-def _rows(path):
-    return [json.loads(line) for line in (path / "metrics.jsonl").read_text().splitlines()]
-
-
 def test_dreamerv2_kill_and_resume(tmp_path, monkeypatch):
-    reference = train(resolve_config("dreamerv2", "tiny", "sign_match", FAST), tmp_path / "reference")
-    real_update = DreamerV2.update
-
-    def crashing_update(self, batch):
-        if self.updates == 100:  # past the checkpoint at 200 env steps (50 updates)
-            raise SystemExit("simulated kill")
-        return real_update(self, batch)
-
-    monkeypatch.setattr(DreamerV2, "update", crashing_update)
-    cfg = resolve_config("dreamerv2", "tiny", "sign_match", FAST)
-    with pytest.raises(SystemExit):
-        train(cfg, tmp_path / "run")
-    monkeypatch.setattr(DreamerV2, "update", real_update)
-    resumed = train(cfg, tmp_path / "run")
+    # killed at update 100, past the checkpoint at 200 env steps (50 updates)
+    result = kill_and_resume(tmp_path, monkeypatch, "dreamerv2", DreamerV2, FAST, kill_at_update=100)
+    resumed, reference, meta = result.resumed, result.reference, result.meta()
     assert resumed.resumed_from == 200 and resumed.env_steps == 400 and reference.env_steps == 400
-    meta, ref = RunDir(tmp_path / "run").read_meta(), RunDir(tmp_path / "reference").read_meta()
-    assert meta["updates"] == ref["updates"] and meta["status"] == "done"
-    rows, ref_rows = _rows(tmp_path / "run"), _rows(tmp_path / "reference")
-    assert [r["updates"] for r in rows] == [r["updates"] for r in ref_rows], "a metric row missing or doubled"
     agent = torch.load(tmp_path / "run" / "checkpoint" / "agent.pt", weights_only=False)
     extra = agent["_extra_state"]
     assert extra["updates"] == meta["updates"]  # the counter went on from the checkpoint, not from 0

@@ -1,7 +1,6 @@
 """Mind Dreamer: target formulas by hand, pools, which module each loss moves, ablations, exact resume."""
 
 import copy
-import json
 import math
 
 import pytest
@@ -17,6 +16,7 @@ from md_bench.nn.pools import ElitePool, FifoPool
 from md_bench.nn.relay import hindsight_pairs, relay_targets
 from md_bench.training import resolve_config, train
 from tests.agents.test_dreamerv3_agent import BOX, DISCRETE, IMAGE, VECTOR, random_batch, snapshot, unchanged
+from tests.resume import kill_and_resume
 from tests.training.test_learning import FAST
 
 # --- formulas ---------------------------------------------------------------------------------------------
@@ -253,27 +253,17 @@ def test_state_dict_round_trip_continues_exactly():
 def test_md_kill_and_resume_through_train(tmp_path, monkeypatch):
     """Killed after its checkpoint, the run resumes with the generator, relay nets, targets and pools."""
     short = ["run.steps=400", "run.checkpoint_every=300", "run.log_every=10", "agent.md.target_every=20"]
-    cfg = resolve_config("md", "tiny", "sign_match", FAST + short)
-    reference = train(cfg, tmp_path / "reference")
-    real_update, loaded = MindDreamer.update, []
+    loaded = []
     real_load = MindDreamer.load_state_dict
-
-    def crashing_update(self, batch):
-        if self.updates == 80:  # past the checkpoint at 300 env steps (50 updates)
-            raise SystemExit("simulated kill")
-        return real_update(self, batch)
 
     def spying_load(self, state_dict, *args, **kwargs):
         loaded.append(state_dict)
         return real_load(self, state_dict, *args, **kwargs)
 
-    monkeypatch.setattr(MindDreamer, "update", crashing_update)
-    with pytest.raises(SystemExit):
-        train(cfg, tmp_path / "run")
-    monkeypatch.setattr(MindDreamer, "update", real_update)
     monkeypatch.setattr(MindDreamer, "load_state_dict", spying_load)
-    resumed = train(cfg, tmp_path / "run")
-    assert resumed.resumed_from == 300 and resumed.env_steps == 400
+    # killed at update 80, past the checkpoint at 300 env steps (50 updates)
+    result = kill_and_resume(tmp_path, monkeypatch, "md", MindDreamer, FAST + short, kill_at_update=80)
+    assert result.resumed.resumed_from == 300 and result.resumed.env_steps == 400
     (state,) = loaded
     assert int(state["cross_pool.count"]) > 0 and torch.isfinite(state["elite_pool.scores"]).any()
     for name in ("generator.", "rvf_target.", "ruf_target.", "uncertainty_slow.", "epistemic."):
@@ -281,11 +271,7 @@ def test_md_kill_and_resume_through_train(tmp_path, monkeypatch):
     extra = state["_extra_state"]
     assert extra["updates"] == 50
     assert {"gen_opt", "relay_opt", "uncertainty_opt", "epistemic_opt"} <= set(extra)
-    rows = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
-    ref = [json.loads(line) for line in (tmp_path / "reference" / "metrics.jsonl").read_text().splitlines()]
-    assert [r["updates"] for r in rows] == [r["updates"] for r in ref]  # no row missing or duplicated
-    assert all(math.isfinite(r["loss/generator"]) and math.isfinite(r["loss/rvf"]) for r in rows)
-    assert reference.status == resumed.status == "done"
+    assert all(math.isfinite(r["loss/generator"]) and math.isfinite(r["loss/rvf"]) for r in result.rows())
 
 
 def test_md_learns_sign_match(tmp_path):

@@ -1,7 +1,6 @@
 """Plan2Explore: presets, which learner sees which reward, who acts, the zero-shot phase, resume."""
 
 import copy
-import json
 
 import pytest
 import torch
@@ -10,24 +9,15 @@ from md_bench import agents
 from md_bench.agents.plan2explore import Plan2Explore, Plan2ExploreConfig
 from md_bench.config import apply_overrides, from_dict, to_dict
 from md_bench.errors import UserError
-from md_bench.training import resolve_config, train
-from md_bench.training.run_dir import RunDir
+from tests.resume import kill_and_resume
 
-from .test_dreamerv3_agent import BOX, DISCRETE, IMAGE, VECTOR, random_batch
+from .test_dreamerv3_agent import BOX, DISCRETE, IMAGE, VECTOR, random_batch, snapshot, unchanged
 
 
 def make_agent(obs_space=VECTOR, act_space=BOX, seed=0, **overrides):
     torch.manual_seed(seed)
     cfg = apply_overrides(Plan2ExploreConfig.preset("tiny"), [f"{k}={v}" for k, v in overrides.items()])
     return Plan2Explore(cfg, obs_space, act_space, torch.device("cpu"))
-
-
-def params(module):
-    return [p.detach().clone() for p in module.parameters()]
-
-
-def same(module, snap):
-    return all(torch.equal(p, q) for p, q in zip(module.parameters(), snap, strict=True))
 
 
 def test_registry_presets_and_validation():
@@ -51,13 +41,13 @@ def test_registry_presets_and_validation():
 @pytest.mark.parametrize("obs_space,act_space", [(IMAGE, BOX), (VECTOR, DISCRETE)])
 def test_update_trains_every_part_with_finite_metrics(obs_space, act_space):
     agent = make_agent(obs_space, act_space)
-    parts = {name: params(getattr(agent, name)) for name in ("wm", "ensemble", "ac", "explore_ac")}
+    parts = {name: snapshot(getattr(agent, name)) for name in ("wm", "ensemble", "ac", "explore_ac")}
     metrics = agent.update(random_batch(obs_space, act_space))
     for key in ("loss/world_model", "loss/ensemble", "loss/actor", "loss/critic", "loss/explore_actor",
                 "loss/explore_critic", "explore/reward/imagined", "grad_norm/ensemble"):
         assert key in metrics, key
     assert all(v.ndim == 0 and torch.isfinite(v) and not v.requires_grad for v in metrics.values())
-    assert all(not same(getattr(agent, name), snap) for name, snap in parts.items())
+    assert all(not unchanged(getattr(agent, name), snap) for name, snap in parts.items())
     assert float(metrics["explore/reward/imagined"]) > 0  # members disagree from their random init
     ens_params = {id(p) for p in agent.ensemble.parameters()}
     assert {id(p) for p in agent.ensemble_opt.params} == ens_params  # the optimiser holds the ensemble only
@@ -189,13 +179,13 @@ def test_mix_draws_the_policy_per_episode_and_explore_until_hands_over():
 def test_zero_shot_phase_hides_rewards_from_the_agent():
     data = random_batch(VECTOR, BOX)
     agent = make_agent(reward_free_until=1, **{"world_model.optim.weight_decay": 0.0})
-    reward_head, task = params(agent.wm.reward), params(agent.ac)
+    reward_head, task = snapshot(agent.wm.reward), snapshot(agent.ac)
     metrics = agent.update(data)
-    assert same(agent.wm.reward, reward_head) and same(agent.ac, task) and agent.ac.updates == 0
+    assert unchanged(agent.wm.reward, reward_head) and unchanged(agent.ac, task) and agent.ac.updates == 0
     assert "loss/actor" not in metrics and "loss/explore_actor" in metrics
     assert agent.wm.cfg.reward_scale == 1.0  # the hidden phase left the config as it was
     metrics = agent.update(data)  # rewards visible from update reward_free_until on
-    assert not same(agent.wm.reward, reward_head) and agent.ac.updates == 1 and "loss/actor" in metrics
+    assert not unchanged(agent.wm.reward, reward_head) and agent.ac.updates == 1 and "loss/actor" in metrics
 
 
 def test_state_dict_round_trip_restores_ensemble_learners_and_counters(tmp_path):
@@ -224,30 +214,11 @@ FAST = ["run.steps=300", "run.checkpoint_every=150", "run.eval_every=150", "run.
         "run.progress=false"]
 
 
-def _rows(path):
-    return [json.loads(line) for line in (path / "metrics.jsonl").read_text().splitlines()]
-
-
 def test_plan2explore_kill_and_resume(tmp_path, monkeypatch):
-    reference = train(resolve_config("plan2explore", "tiny", "sign_match", FAST), tmp_path / "reference")
-    real_update = Plan2Explore.update
-
-    def crashing_update(self, batch):
-        if self.updates == 80:  # past the checkpoint at 150 env steps (50 updates)
-            raise SystemExit("simulated kill")
-        return real_update(self, batch)
-
-    monkeypatch.setattr(Plan2Explore, "update", crashing_update)
-    cfg = resolve_config("plan2explore", "tiny", "sign_match", FAST)
-    with pytest.raises(SystemExit):
-        train(cfg, tmp_path / "run")
-    monkeypatch.setattr(Plan2Explore, "update", real_update)
-    resumed = train(cfg, tmp_path / "run")
+    # killed at update 80, past the checkpoint at 150 env steps (50 updates)
+    result = kill_and_resume(tmp_path, monkeypatch, "plan2explore", Plan2Explore, FAST, kill_at_update=80)
+    resumed, reference, meta, rows = result.resumed, result.reference, result.meta(), result.rows()
     assert resumed.resumed_from == 150 and resumed.env_steps == 300 and reference.env_steps == 300
-    meta, ref = RunDir(tmp_path / "run").read_meta(), RunDir(tmp_path / "reference").read_meta()
-    assert meta["updates"] == ref["updates"] and meta["status"] == "done"
-    rows, ref_rows = _rows(tmp_path / "run"), _rows(tmp_path / "reference")
-    assert [r["updates"] for r in rows] == [r["updates"] for r in ref_rows], "a metric row missing or doubled"
     assert all("loss/ensemble" in r and "loss/explore_actor" in r for r in rows)
     sd = torch.load(tmp_path / "run" / "checkpoint" / "agent.pt", weights_only=False)
     ref_sd = torch.load(tmp_path / "reference" / "checkpoint" / "agent.pt", weights_only=False)

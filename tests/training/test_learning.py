@@ -6,12 +6,10 @@ raised (1e-3) and the horizon shortened so the test runs in under a minute per v
 
 import json
 
-import pytest
-
 from md_bench.agents.dreamerv3 import DreamerV3
 from md_bench.training import resolve_config, train
 from md_bench.training.replay import Replay
-from md_bench.training.run_dir import RunDir
+from tests.resume import kill_and_resume
 
 FAST = [
     "run.steps=1600",
@@ -47,32 +45,12 @@ def test_cutting_the_actor_gradient_breaks_learning(tmp_path):
 
 def test_dreamerv3_kill_and_resume(tmp_path, monkeypatch):
     short = ["run.steps=600", "run.checkpoint_every=300", "run.log_every=10"]
-    reference = train(resolve_config("dreamerv3", "tiny", "sign_match", FAST + short), tmp_path / "reference")
-    real_update = DreamerV3.update
-
-    def crashing_update(self, batch):
-        if self.updates == 180:  # past the checkpoint at 300 env steps (50 updates)
-            raise SystemExit("simulated kill")
-        return real_update(self, batch)
-
-    monkeypatch.setattr(DreamerV3, "update", crashing_update)
-    cfg = resolve_config("dreamerv3", "tiny", "sign_match", FAST + short)
-    with pytest.raises(SystemExit):
-        train(cfg, tmp_path / "run")
-    state = json.loads((tmp_path / "run" / "checkpoint" / "state.json").read_text())
-    assert state["counters"]["env_steps"] == 300
-    monkeypatch.setattr(DreamerV3, "update", real_update)
-    resumed = train(cfg, tmp_path / "run")
+    # killed at update 180, past the checkpoint at 300 env steps (50 updates)
+    result = kill_and_resume(tmp_path, monkeypatch, "dreamerv3", DreamerV3, FAST + short, kill_at_update=180)
+    reference, resumed = result.reference, result.resumed
     assert resumed.resumed_from == 300 and resumed.env_steps == 600
-    meta, ref = RunDir(tmp_path / "run").read_meta(), RunDir(tmp_path / "reference").read_meta()
-    assert meta["updates"] == ref["updates"] and meta["status"] == "done"
-    rows = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
-    ref_rows = [
-        json.loads(line) for line in (tmp_path / "reference" / "metrics.jsonl").read_text().splitlines()
-    ]
-    assert [r["updates"] for r in rows] == [r["updates"] for r in ref_rows], (
-        "no metric row missing or duplicated"
-    )
+    state = json.loads((tmp_path / "run" / "checkpoint" / "state.json").read_text())
+    assert state["counters"]["env_steps"] == 600
     evals = (tmp_path / "run" / "eval.csv").read_text().splitlines()
     assert [line.split(",")[0] for line in evals] == ["step", "200", "400", "600"]
     # the replay holds as many rows as the uninterrupted run (reset rows aside, same env steps)
