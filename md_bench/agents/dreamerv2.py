@@ -20,17 +20,17 @@ configuration. Everything V2 does differently is a config value of the shared mo
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 from md_bench.errors import UserError
 from md_bench.nn.optim import OptimConfig
 
-from .dreamerv3 import _CHOICES as _V3_CHOICES
+from .base import check_choices, check_learner
+from .dreamerv3 import CHOICES as _V3_CHOICES
 from .dreamerv3 import DreamerV3, DreamerV3Config
 
-__all__ = ["CHOICES", "PRESETS", "DreamerV2", "DreamerV2Config", "check_choices", "v2_optim"]
+__all__ = ["CHOICES", "PRESETS", "DreamerV2", "DreamerV2Config", "v2_optim"]
 
 PRESETS = ("tiny", "small", "paper")
 
@@ -42,28 +42,6 @@ V2_WEIGHT_DECAY = 1e-6  # per step: V2 multiplies every weight by (1 - 1e-6) aft
 def v2_optim(lr: float) -> OptimConfig:
     """V2's Adam: eps 1e-5, clip 100, decay 1e-6 per step (torch's AdamW decays by lr * weight_decay)."""
     return OptimConfig(lr=lr, eps=1e-5, clip=100.0, weight_decay=V2_WEIGHT_DECAY / lr)
-
-
-def _get(cfg: Any, path: str) -> Any:
-    for part in path.split("."):
-        cfg = getattr(cfg, part)
-    return cfg
-
-
-def check_choices(cfg: Any, choices: Mapping[str, tuple[str, ...]], prefix: str = "agent.") -> None:
-    """UserError naming the first field of ``cfg`` whose value is outside its allowed ``choices``."""
-    for path, allowed in choices.items():
-        value = _get(cfg, path)
-        if value not in allowed:
-            raise UserError(f"{prefix}{path}={value!r} is not allowed; choose one of: {', '.join(allowed)}")
-
-
-def check_learner(ac: Any, name: str) -> None:
-    """UserError for a learner whose horizon, slow-critic period, discount or lambda is out of range."""
-    if ac.horizon < 1 or ac.slow_every < 1:
-        raise UserError(f"agent.{name}.horizon and slow_every must be at least 1")
-    if not 0.0 < ac.discount <= 1.0 or not 0.0 <= ac.lam <= 1.0:
-        raise UserError(f"agent.{name}.discount must be in (0, 1] and lam in [0, 1]")
 
 
 def apply_v2(cfg: DreamerV3Config, name: str) -> None:

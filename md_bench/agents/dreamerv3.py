@@ -22,13 +22,13 @@ from md_bench.nn.precision import PRECISIONS, autocast
 from md_bench.nn.rssm import LatentState
 from md_bench.nn.world_model import WorldModel, WorldModelConfig, WorldModelOutput
 
-from .base import PolicyState, decoded_starts
+from .base import PolicyState, check_choices, check_learner, decoded_starts, predicted_reward, zero_latent
 
-__all__ = ["PRESETS", "DreamerV3", "DreamerV3Config"]
+__all__ = ["CHOICES", "PRESETS", "DreamerV3", "DreamerV3Config"]
 
 PRESETS = ("tiny", "small", "paper")
 
-_CHOICES = {
+CHOICES = {
     "precision": PRECISIONS,
     "world_model.kl.free_mode": ("element", "mean"),
     "world_model.rssm.initial": ("learned", "zeros"),
@@ -48,12 +48,6 @@ _CHOICES = {
 }
 
 
-def _get(cfg: Any, path: str) -> Any:
-    for part in path.split("."):
-        cfg = getattr(cfg, part)
-    return cfg
-
-
 @dataclass
 class DreamerV3Config:
     """DreamerV3 agent config; batch size/length and the train ratio belong to the run config."""
@@ -64,15 +58,8 @@ class DreamerV3Config:
 
     def validate(self) -> None:
         """Raise UserError for a choice outside its allowed values."""
-        for path, allowed in _CHOICES.items():
-            value = _get(self, path)
-            if value not in allowed:
-                raise UserError(f"agent.{path}={value!r} is not allowed; choose one of: {', '.join(allowed)}")
-        ac = self.actor_critic
-        if ac.horizon < 1 or ac.slow_every < 1:
-            raise UserError("agent.actor_critic.horizon and slow_every must be at least 1")
-        if not 0.0 < ac.discount <= 1.0 or not 0.0 <= ac.lam <= 1.0:
-            raise UserError("agent.actor_critic.discount must be in (0, 1] and lam in [0, 1]")
+        check_choices(self, CHOICES)
+        check_learner(self.actor_critic, "actor_critic")
 
     @classmethod
     def preset(cls, name: str) -> DreamerV3Config:
@@ -121,9 +108,8 @@ class DreamerV3(nn.Module):
     def init_policy_state(self, n: int) -> PolicyState:
         """Zero latent and action for ``n`` envs; ``act`` resets to the initial state where ``is_first``."""
         rssm = self.wm.rssm
-        zeros = torch.zeros(n, rssm.cfg.stoch, rssm.cfg.classes, device=self.device)
-        latent = LatentState(torch.zeros(n, rssm.deter_dim, device=self.device), zeros, zeros)
-        return PolicyState(latent, torch.zeros(n, rssm.action_dim, device=self.device))
+        action = torch.zeros(n, rssm.action_dim, device=self.device)
+        return PolicyState(zero_latent(rssm, n, self.device), action)
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, is_first: torch.Tensor, state: PolicyState,
@@ -171,7 +157,7 @@ class DreamerV3(nn.Module):
 
     def _task_reward(self, traj: Trajectory) -> torch.Tensor:
         """The reward head's prediction at s_1..s_H: the reward of each imagined transition."""
-        return self.wm.reward(traj.feat[1:]).pred()
+        return predicted_reward(self.wm, traj.feat)
 
     def get_extra_state(self) -> dict[str, Any]:
         """The world-model optimiser and the update counter travel inside ``state_dict``."""

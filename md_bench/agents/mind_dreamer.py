@@ -34,6 +34,7 @@ from md_bench.nn.precision import autocast
 from md_bench.nn.relay import PairHead, hindsight_pairs, relay_targets
 from md_bench.nn.rssm import LatentState
 
+from .base import check_choices
 from .dreamerv3 import DreamerV3, DreamerV3Config
 
 __all__ = ["VARIANTS", "MDConfig", "MindDreamer", "MindDreamerConfig", "variant_config"]
@@ -99,11 +100,7 @@ class MindDreamerConfig(DreamerV3Config):
         """DreamerV3's checks plus MD's allowed values and ranges."""
         super().validate()
         md = self.md
-        for name, allowed in _CHOICES.items():
-            value = md.generator.mode if name == "generator.mode" else getattr(md, name)
-            if value not in allowed:
-                raise UserError(f"agent.md.{name}={value!r} is not allowed; "
-                                f"choose one of: {', '.join(allowed)}")
+        check_choices(md, _CHOICES, prefix="agent.md.")
         if min(md.k, md.anchors, md.relay_pairs, md.wm_every, md.gen_every, md.diag_every) < 1:
             raise UserError("agent.md.k, anchors, relay_pairs, wm_every, gen_every, diag_every must be >= 1")
         if not 0.0 <= md.gen_fraction <= 1.0 or not 0.0 < md.target_fraction <= 1.0:
@@ -135,15 +132,18 @@ class MindDreamerConfig(DreamerV3Config):
 def variant_config(name: str, **changes: Any) -> type[MindDreamerConfig]:
     """A config class whose presets set ``changes`` in the ``md`` block (the paper's variants, ablations)."""
 
-    def preset(cls: type[MindDreamerConfig], preset_name: str) -> MindDreamerConfig:
-        cfg = MindDreamerConfig.preset.__func__(cls, preset_name)  # type: ignore[attr-defined]
-        cfg.md = dataclasses.replace(cfg.md, **changes)
-        cfg.validate()
-        return cfg
+    class Variant(MindDreamerConfig):
+        @classmethod
+        def preset(cls, preset_name: str) -> MindDreamerConfig:
+            cfg = super().preset(preset_name)
+            cfg.md = dataclasses.replace(cfg.md, **changes)
+            cfg.validate()
+            return cfg
 
-    doc = f"Mind Dreamer variant {name!r}: md.{', md.'.join(f'{k}={v}' for k, v in changes.items())}."
-    return type(f"MindDreamerConfig_{name}", (MindDreamerConfig,), {"preset": classmethod(preset),
-                                                                     "__doc__": doc})
+    Variant.__name__ = Variant.__qualname__ = f"MindDreamerConfig_{name}"
+    settings = ", ".join(f"md.{k}={v}" for k, v in changes.items())
+    Variant.__doc__ = f"Mind Dreamer variant {name!r}: {settings}."
+    return Variant
 
 
 VARIANTS: dict[str, dict[str, Any]] = {

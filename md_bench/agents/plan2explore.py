@@ -35,9 +35,9 @@ from md_bench.nn.precision import autocast
 from md_bench.nn.rssm import LatentState
 from md_bench.nn.world_model import WorldModel, WorldModelConfig, WorldModelOutput
 
-from .base import decoded_starts
+from .base import check_choices, check_learner, decoded_starts, predicted_reward, zero_latent
 from .dreamerv2 import CHOICES as _V2_CHOICES
-from .dreamerv2 import DreamerV2Config, check_choices, check_learner
+from .dreamerv2 import DreamerV2Config
 
 __all__ = ["ACTING", "ExplorePolicyState", "Plan2Explore", "Plan2ExploreConfig"]
 
@@ -138,9 +138,8 @@ class Plan2Explore(nn.Module):
     def init_policy_state(self, n: int) -> ExplorePolicyState:
         """Zero latent and action for ``n`` envs; the policy choice is drawn at each episode start."""
         rssm = self.wm.rssm
-        zeros = torch.zeros(n, rssm.cfg.stoch, rssm.cfg.classes, device=self.device)
-        latent = LatentState(torch.zeros(n, rssm.deter_dim, device=self.device), zeros, zeros)
-        return ExplorePolicyState(latent, torch.zeros(n, rssm.action_dim, device=self.device),
+        return ExplorePolicyState(zero_latent(rssm, n, self.device),
+                                  torch.zeros(n, rssm.action_dim, device=self.device),
                                   torch.zeros(n, dtype=torch.bool, device=self.device))
 
     def _explores(self, is_first: torch.Tensor, previous: torch.Tensor) -> torch.Tensor:
@@ -249,7 +248,7 @@ class Plan2Explore(nn.Module):
 
     def _task_reward(self, traj: Trajectory) -> torch.Tensor:
         """The reward head's prediction at s_1..s_H: the reward of each imagined transition."""
-        return self.wm.reward(traj.feat[1:]).pred()
+        return predicted_reward(self.wm, traj.feat)
 
     def _explore_reward(self, traj: Trajectory) -> torch.Tensor:
         """Disagreement at (s_t, a_t), t < H (the novelty of s_{t+1}) plus ``extr_scale`` x task reward."""
