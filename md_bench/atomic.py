@@ -1,6 +1,6 @@
 """Atomic file writes for every layer: readers see the old file or the complete new one, never a torn one.
 
-Stdlib only, so the training loop, the analysis layer (no torch) and the studies can all use it.
+No torch, so the training loop, the replay, the analysis layer and the studies can all use it.
 """
 
 from __future__ import annotations
@@ -10,8 +10,11 @@ import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
-__all__ = ["atomic_path", "write_atomic"]
+import numpy as np
+
+__all__ = ["atomic_path", "save_npz_atomic", "write_atomic"]
 
 
 def _umask() -> int:
@@ -47,3 +50,12 @@ def write_atomic(path: Path, data: str | bytes) -> Path:
         handle.flush()
         os.fsync(handle.fileno())
     return Path(path)
+
+
+def save_npz_atomic(path: Path, **arrays: Any) -> None:
+    """``np.savez`` to ``path`` through a temporary file and a rename (no torn files after a kill).
+
+    The temporary name ends in ``.npz`` too, so a cleanup of ``*.npz`` also removes one a kill left behind.
+    """
+    with atomic_path(Path(path), suffix=".npz") as tmp, open(tmp, "wb") as handle:
+        np.savez(handle, **arrays)

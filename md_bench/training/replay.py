@@ -21,12 +21,13 @@ Two stores, one layout (``replay.store``):
 
 from __future__ import annotations
 
-import os
 import re
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from md_bench.atomic import save_npz_atomic
 
 __all__ = ["FIELDS", "STORES", "Replay"]
 
@@ -154,9 +155,7 @@ class Replay:
             if end > start:
                 index = np.arange(start, end) % self.rows_per_stream
                 path = directory / f"stream{s}-{start:012d}-{end:012d}.npz"
-                tmp = path.with_suffix(".tmp.npz")
-                np.savez(tmp, **{k: v[s, index] for k, v in self.data.items()})
-                os.replace(tmp, path)
+                save_npz_atomic(path, **{k: v[s, index] for k, v in self.data.items()})
             self.flushed[s] = end
 
     def prune(self, directory: Path) -> None:
@@ -198,9 +197,7 @@ class Replay:
                 if last > end:  # written after the checkpoint: keep only what the checkpoint knew
                     rows = {k: v[: end - first] for k, v in rows.items()}
                     trimmed = directory / f"stream{s}-{first:012d}-{end:012d}.npz"
-                    tmp = trimmed.with_suffix(".tmp.npz")
-                    np.savez(tmp, **rows)
-                    os.replace(tmp, trimmed)
+                    save_npz_atomic(trimmed, **rows)
                     chunk.unlink()
                     last = end
                 keep_from = max(first, end - self.stream_capacity)

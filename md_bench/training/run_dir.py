@@ -25,10 +25,8 @@ import json
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 import md_envs
-from md_bench.atomic import atomic_path, write_atomic
+from md_bench.atomic import save_npz_atomic, write_atomic
 from md_bench.config import diff, flatten
 from md_bench.errors import UserError
 
@@ -59,12 +57,6 @@ LOGS: dict[str, tuple[str, ...] | None] = {
 def atomic_write_text(path: Path, text: str) -> None:
     """Write a file so that readers see the old or the new content, never a torn one."""
     write_atomic(path, text)
-
-
-def save_npz_atomic(path: Path, **arrays: Any) -> None:
-    """``np.savez`` to ``path`` through a temporary file and a rename (no torn files after a kill)."""
-    with atomic_path(path) as tmp, open(tmp, "wb") as handle:
-        np.savez(handle, **arrays)
 
 
 class AppendLog:
