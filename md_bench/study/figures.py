@@ -22,6 +22,7 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Wedge  # noqa: E402
 
+from md_bench.study.three_ring import ALGO_NAMES  # noqa: E402
 from md_envs.three_ring.geometry import RingGeometry  # noqa: E402
 from md_envs.three_ring.render import FLOOR_COLOURS  # noqa: E402
 
@@ -95,7 +96,7 @@ def draw_field(ax: plt.Axes, geometry: RingGeometry) -> None:
     ax.set_yticks([])
 
 
-_LABELS = {"md": "Mind Dreamer", "dreamerv3": "DreamerV3", "expert": "expert", "random": "random"}
+_LABELS = {**ALGO_NAMES, "expert": "expert", "random": "random"}
 
 
 def _label(algo: str) -> str:

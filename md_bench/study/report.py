@@ -26,7 +26,7 @@ from md_bench.study.hitting import (
 )
 from md_bench.study.references import POLICIES, ReferenceRollout, run_reference
 from md_bench.study.rundata import RunData, read_run
-from md_bench.study.three_ring import REFERENCE_ALGO, StudyBudget
+from md_bench.study.three_ring import ALGO_NAMES, REFERENCE_ALGO, StudyBudget
 from md_bench.training.run_dir import atomic_write_text
 from md_envs.three_ring.geometry import RingGeometry
 
@@ -39,8 +39,7 @@ SUMMARY_CSV_COLUMNS = (
     "kind", "algo", "ring", "runs", "reached", "censored", "median", "median_ci_low", "median_ci_high",
     "mean", "mean_ci_low", "mean_ci_high", "budget",
 )
-_NAMES = {"md": "Mind Dreamer", "dreamerv3": "DreamerV3", "expert": "scripted expert",
-          "random": "uniform random actions"}
+_NAMES = {**ALGO_NAMES, "expert": "scripted expert", "random": "uniform random actions"}
 #: "nearly a 4.2x acceleration for first hitting time over DreamerV3" (paper, Sec. Visualizing ACI).
 _PAPER_RATIO = 4.2
 

@@ -12,12 +12,14 @@ from dataclasses import dataclass
 
 from md_bench.errors import UserError
 
-__all__ = ["BUDGETS", "DEFAULT_ALGOS", "REFERENCE_ALGO", "TASK", "StudyBudget", "get_budget"]
+__all__ = ["ALGO_NAMES", "BUDGETS", "DEFAULT_ALGOS", "REFERENCE_ALGO", "TASK", "StudyBudget", "get_budget"]
 
 #: The suite task every run of the study trains on (dense rewards 0.1 / 0.4 / 1.0 per step by ring).
 TASK = "three_ring"
 #: Algorithms of the study by default; ``--algos`` replaces the list.
 DEFAULT_ALGOS = ("md", "dreamerv3")
+#: How tables and figures name the study's algorithms (other algos appear under their id).
+ALGO_NAMES = {"md": "Mind Dreamer", "dreamerv3": "DreamerV3"}
 #: The baseline of the speed-up ratios: each other algo's ratio is this algo's hitting time over its own.
 REFERENCE_ALGO = "dreamerv3"
 
