@@ -13,12 +13,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from md_bench.nn.heads import Head, HeadConfig
+from md_bench.nn.layers import activation
 from md_bench.nn.optim import OptimConfig
 
-__all__ = ["DISAGREEMENTS", "ENSEMBLE_TARGETS", "Ensemble", "EnsembleConfig", "disagreement"]
+__all__ = ["DISAGREEMENTS", "ENSEMBLE_TARGETS", "Ensemble", "EnsembleConfig", "disagreement", "member_heads"]
 
 DISAGREEMENTS = ("std", "var")
 ENSEMBLE_TARGETS = ("stoch", "deter", "feat", "embed")
@@ -58,21 +60,75 @@ def disagreement(means: torch.Tensor, stat: str = "std") -> torch.Tensor:
     raise ValueError(f"unknown disagreement {stat!r}; allowed: {', '.join(DISAGREEMENTS)}")
 
 
+def member_heads(in_dim: int, out_dim: int, cfg: EnsembleConfig) -> list[Head]:
+    """The K separate MSE heads an ensemble stacks (drawn in order from the global RNG)."""
+    head = HeadConfig(units=cfg.units, layers=cfg.layers, dist="mse", outscale=1.0, norm=cfg.norm,
+                      act=cfg.act)
+    return [Head(in_dim, head, out_dim) for _ in range(cfg.members)]
+
+
+class _StackedMLP(nn.Module):
+    """K copies of an MLP head run as one batched matmul per layer: weights [K, in, out].
+
+    Built from K :class:`~md_bench.nn.heads.Head` s so each member starts with exactly the weights a
+    separate head would get (same init, same RNG draws); the forward then computes what K separate heads
+    compute, in one ``baddbmm`` per layer instead of K small matmuls (Plan2Explore's update was spending
+    half its time in ten sequential MLPs).
+    """
+
+    def __init__(self, heads: list[Head]):
+        super().__init__()
+        first = heads[0]
+        self.norm, self.act = first.cfg.norm, activation(first.cfg.act)
+        self.eps = float(getattr(first.net[0][1], "eps", 1e-3)) if len(first.net) else 1e-3
+        linears = [[m.net[i][0] for m in heads] for i in range(len(first.net))] + [[m.out for m in heads]]
+        self.weights = nn.ParameterList(_stack([lin.weight.t() for lin in layer]) for layer in linears)
+        self.biases = nn.ParameterList(
+            _stack([lin.bias for lin in layer]) for layer in linears if layer[0].bias is not None)
+        self.has_bias = [layer[0].bias is not None for layer in linears]
+        layer_norm = self.norm == "layer"
+        hidden_norms = [[m.net[i][1] for m in heads] for i in range(len(first.net))] if layer_norm else []
+        self.norm_weights = nn.ParameterList(_stack([n.weight for n in layer]) for layer in hidden_norms)
+        self.norm_biases = nn.ParameterList(_stack([n.bias for n in layer]) for layer in hidden_norms)
+
+    def forward(self, inputs: torch.Tensor) -> torch.Tensor:
+        """Inputs [..., in] (shared by all members) -> member outputs [K, ..., out]."""
+        lead = inputs.shape[:-1]
+        k = self.weights[0].shape[0]
+        x = inputs.reshape(1, -1, inputs.shape[-1]).expand(k, -1, -1)  # [K, N, in]
+        biases = iter(self.biases)
+        last = len(self.weights) - 1
+        for i, weight in enumerate(self.weights):
+            x = torch.baddbmm(next(biases).unsqueeze(1), x, weight) if self.has_bias[i] else x @ weight
+            if i < last:
+                if self.norm == "layer":
+                    x = F.layer_norm(x.float(), x.shape[-1:], eps=self.eps).to(x.dtype)
+                    x = x * self.norm_weights[i].unsqueeze(1) + self.norm_biases[i].unsqueeze(1)
+                x = self.act(x)
+        return x.reshape(k, *lead, x.shape[-1])
+
+
+def _stack(tensors: list[torch.Tensor]) -> nn.Parameter:
+    return nn.Parameter(torch.stack([t.detach() for t in tensors], 0).contiguous())
+
+
 class Ensemble(nn.Module):
-    """K MLP heads [..., in_dim] -> [..., out_dim] trained by MSE; their disagreement as a reward."""
+    """K MLP heads [..., in_dim] -> [..., out_dim] trained by MSE; their disagreement as a reward.
+
+    The members are stacked (:class:`_StackedMLP`): the same numbers as K separate heads, one batched
+    matmul per layer.
+    """
 
     def __init__(self, in_dim: int, out_dim: int, cfg: EnsembleConfig):
         super().__init__()
         if cfg.members < 2:
             raise ValueError(f"an ensemble needs at least 2 members, got {cfg.members}")
         self.cfg = cfg
-        head = HeadConfig(units=cfg.units, layers=cfg.layers, dist="mse", outscale=1.0, norm=cfg.norm,
-                          act=cfg.act)
-        self.members = nn.ModuleList(Head(in_dim, head, out_dim) for _ in range(cfg.members))
+        self.net = _StackedMLP(member_heads(in_dim, out_dim, cfg))
 
     def forward(self, inputs: torch.Tensor) -> torch.Tensor:
         """Member means [K, ..., out_dim] for inputs [..., in_dim]."""
-        return torch.stack([member.raw(inputs).float() for member in self.members], 0)
+        return self.net(inputs).float()
 
     def loss(self, inputs: torch.Tensor, target: torch.Tensor,
              mask: torch.Tensor | None = None) -> torch.Tensor:

@@ -57,8 +57,8 @@ def test_update_trains_every_part_with_finite_metrics(obs_space, act_space):
                          [("deter", False, 64), ("feat", True, 128), ("embed", True, 64)])
 def test_other_ensemble_targets(target, action_cond, dim):
     agent = make_agent(**{"ensemble.target": target, "ensemble.action_cond": action_cond})
-    assert agent.ensemble.members[0].out.out_features == dim
-    assert agent.ensemble.members[0].net[0][0].in_features == 128 + (6 if action_cond else 0)  # feat, a
+    assert agent.ensemble.net.weights[-1].shape[-1] == dim  # [K, units, out]
+    assert agent.ensemble.net.weights[0].shape[1] == 128 + (6 if action_cond else 0)  # [K, feat + a, units]
     agent.update(random_batch(VECTOR, BOX))
     agent.update(random_batch(VECTOR, BOX, seed=1))
 
