@@ -2,7 +2,8 @@
 
 Importing the package registers the ``md_envs/...`` ids with Gymnasium, so both
 ``gymnasium.make("md_envs/ThreeRing-v0")`` after ``import md_envs`` and
-``gymnasium.make("md_envs:md_envs/ThreeRing-v0")`` work. This package never imports torch.
+``gymnasium.make("md_envs:md_envs/ThreeRing-v0")`` work. This package never imports torch: it is the
+``md-envs`` distribution (``pip install ./envs``; the ``dmc`` extra adds the DMC20 tasks' dependencies).
 """
 
 from __future__ import annotations
@@ -14,14 +15,20 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import gymnasium  # noqa: E402
 
-from md_envs.errors import UnknownEnvError  # noqa: E402
+from md_envs.errors import MissingExtraError, UnknownEnvError  # noqa: E402
 from md_envs.suites import DMC20, SUITES, TaskSpec, all_tasks, find_task, suite_tasks  # noqa: E402
+
+#: The md-envs distribution's version, its own (not md-bench's). A change to an env's dynamics also bumps
+#: that env's id (``-v0`` to ``-v1``), as Gymnasium does: docs/three_ring.md, "Version history".
+__version__ = "0.1.0"
 
 __all__ = [
     "DMC20",
     "SUITES",
+    "MissingExtraError",
     "TaskSpec",
     "UnknownEnvError",
+    "__version__",
     "action_repeat",
     "all_tasks",
     "find_task",

@@ -1,12 +1,14 @@
 """The 20 DeepMind Control tasks of the paper (DMC20) as Gymnasium envs, through Shimmy's dm-control bindings.
 
-dm_control and shimmy are imported inside functions, so ``import md_envs`` stays fast; MUJOCO_GL is set
-before that first import (it is read once, then), and egl is the default because it renders headless on a
-CPU as well as on a GPU.
+dm_control and shimmy are imported inside functions, so ``import md_envs`` stays fast and works without
+them (they come with the md-envs ``dmc`` extra); MUJOCO_GL is set before that first import (it is read
+once, then), and egl is the default because it renders headless on a CPU as well as on a GPU.
 """
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -17,7 +19,7 @@ from typing import Any  # noqa: E402
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
-from md_envs.errors import UnknownEnvError  # noqa: E402
+from md_envs.errors import MissingExtraError, UnknownEnvError  # noqa: E402
 from md_envs.suites import DMC20  # noqa: E402
 from md_envs.wrappers import ActionRepeat, NormalizeAction  # noqa: E402
 
@@ -35,6 +37,9 @@ _DOMAIN_ALIASES = {"cup": "ball_in_cup"}
 # Quadruped's camera 2 ("y") is a side view 4 m away that tracks the body; camera 0 there is a distant
 # fixed one. DreamerV3, dreamerv3-torch and DrQ-v2 use camera 2 for quadruped, 0 elsewhere.
 _CAMERAS = {"quadruped": 2}
+# dm_control logs MuJoCo's compiler warnings through absl; cheetah's model sets the compiler attribute
+# settotalmass, which MuJoCo 3.16 deprecated, so every cheetah load logged this one known, harmless line.
+_SETTOTALMASS_WARNING = "compiler attribute 'settotalmass' is deprecated"
 
 
 @dataclass(frozen=True)
@@ -112,6 +117,31 @@ class _ProprioObservation(gym.ObservationWrapper):
         return np.concatenate(parts)
 
 
+def _not_settotalmass(record: logging.LogRecord) -> bool:
+    return _SETTOTALMASS_WARNING not in record.getMessage()
+
+
+@contextlib.contextmanager
+def _without_settotalmass_warning():
+    """Drop that one absl warning while a model loads; every other log record still goes through."""
+    absl_logger = logging.getLogger("absl")
+    absl_logger.addFilter(_not_settotalmass)
+    try:
+        yield
+    finally:
+        absl_logger.removeFilter(_not_settotalmass)
+
+
+def _import_shimmy():
+    """Shimmy with dm_control, or a one-line MissingExtraError where the ``dmc`` extra is not installed."""
+    try:
+        import dm_control.suite  # noqa: F401
+        import shimmy
+    except ImportError as exc:
+        raise MissingExtraError("the DMC20 tasks", "dmc", exc.name) from None
+    return shimmy
+
+
 def _make_shimmy(
     spec: DMCTask,
     seed: int | None,
@@ -119,16 +149,15 @@ def _make_shimmy(
     render_kwargs: dict[str, Any] | None = None,
 ) -> gym.Env:
     """The raw Shimmy env: dict observations, the task's own action bounds, one physics control step each."""
-    import shimmy
-
-    gym.register_envs(shimmy)
-    return gym.make(
-        spec.shimmy_id,
-        task_kwargs={"random": seed},
-        render_mode=render_mode,
-        render_kwargs=render_kwargs,
-        disable_env_checker=True,
-    )
+    gym.register_envs(_import_shimmy())
+    with _without_settotalmass_warning():
+        return gym.make(
+            spec.shimmy_id,
+            task_kwargs={"random": seed},
+            render_mode=render_mode,
+            render_kwargs=render_kwargs,
+            disable_env_checker=True,
+        )
 
 
 def make_dmc(
