@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from md_bench.analysis.curves import seed_key
-from md_bench.analysis.labels import canonical_task, order_methods, order_tasks
+from md_bench.analysis.labels import NAMES, Names, canonical_task, order_methods, order_tasks
 from md_bench.analysis.stats import final_returns
 from md_bench.errors import UserError
 
@@ -63,6 +63,7 @@ def score_matrices(
     final_window: float,
     ref_max: dict[str, float] | None = None,
     minmax: dict[str, tuple[float, float]] | None = None,
+    names: Names = NAMES,
 ) -> tuple[dict[str, np.ndarray], list[str], list[str]]:
     """Normalised final scores per method (runs x tasks), the tasks used, and notes on what was dropped."""
     if minmax is None and ref_max is None:
@@ -88,16 +89,17 @@ def score_matrices(
     matrices = {}
     for m in methods:
         n = min(len(finals[(m, t)]) for t in tasks)
-        cols = []
+        cols, trimmed = [], []
         for t in tasks:
             seeds = sorted(finals[(m, t)].index, key=seed_key)
-            if len(seeds) > n:
-                notes.append(
-                    f"{m} on {t}: uses seeds {', '.join(seeds[:n])} of {len(seeds)} "
-                    f"(rliable needs {n} runs on every task)"
-                )
+            trimmed += [f"{t} ({len(seeds)})"] if len(seeds) > n else []
             lo, hi = scale[t]
             cols.append((finals[(m, t)].loc[seeds[:n]].to_numpy() - lo) / (hi - lo))
+        if trimmed:
+            notes.append(
+                f"{names(m)}: rliable needs the same number of runs on every task, so the first {n} seeds "
+                f"(by seed number) are used on {', '.join(trimmed)}"
+            )
         matrices[m] = np.stack(cols, axis=1)
     return matrices, tasks, notes
 

@@ -13,7 +13,7 @@ __all__ = ["parse_steps", "register", "run_plots", "run_tables"]
 
 _CURVES_HELP = (
     "a results directory of runs (any depth), a tidy CSV algo,task,seed,step,return, or a DreamerV3 "
-    "scores file (.json/.json.gz)"
+    "scores file (.json/.json.gz); several SOURCEs are read as one set of methods"
 )
 _SOURCE_HELP = "'paper' (the paper's reported tables), " + _CURVES_HELP
 
@@ -33,6 +33,20 @@ def parse_steps(text: str) -> float:
     return value
 
 
+def _bin(text: str) -> float:
+    """--bin: env steps per window, or 0 for none."""
+    return 0.0 if str(text).strip() in ("0", "none") else parse_steps(text)
+
+
+def _label(text: str) -> object:
+    from md_bench.analysis.sources import Label
+
+    try:
+        return Label.parse(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def _percents(text: str) -> tuple[float, ...]:
     try:
         values = tuple(float(p) for p in text.split(",") if p.strip())
@@ -45,11 +59,21 @@ def _percents(text: str) -> tuple[float, ...]:
     return values
 
 
-def _common(p: argparse.ArgumentParser, default_out: str) -> None:
+def _common(p: argparse.ArgumentParser, default_out: str, no_reps: str) -> None:
     from_curves = p.add_argument_group("curves (results directory, CSV or scores file)")
     p.add_argument(
         "--out", type=Path, default=Path(default_out), help=f"output directory (default {default_out})"
     )
+    p.add_argument(
+        "--label",
+        type=_label,
+        action="append",
+        metavar="[N:]OLD=NEW",
+        help="show method OLD as NEW (repeatable); N:OLD=NEW renames OLD of the N-th SOURCE only, which "
+        "is how two methods of one name (your dreamerv3, the published one) go side by side",
+    )
+    p.add_argument("--reps", type=int, default=2000, help=f"bootstrap resamples (default 2000{no_reps})")
+    p.add_argument("--seed", type=int, default=0, help="random state of every bootstrap (default 0)")
     from_curves.add_argument(
         "--include-partial",
         action="store_true",
@@ -58,9 +82,19 @@ def _common(p: argparse.ArgumentParser, default_out: str) -> None:
     )
     from_curves.add_argument(
         "--curve",
-        choices=("eval", "scores"),
-        default="eval",
-        help="run directories: eval.csv (mode policy, default) or scores.csv (training episodes)",
+        choices=("eval", "train"),
+        default=None,
+        help="run directories: eval.csv (evaluation, mode policy) or scores.csv (training episodes, sampled "
+        "policy); default train when a DreamerV3 scores file (training episodes) is among the SOURCEs, "
+        "else eval",
+    )
+    from_curves.add_argument(
+        "--bin",
+        type=_bin,
+        default=None,
+        metavar="STEPS",
+        help="per-episode curves (scores files, scores.csv) are averaged over windows of this many env "
+        "steps before anything else (default 10k; 0 = none)",
     )
     from_curves.add_argument(
         "--reference",
@@ -85,7 +119,7 @@ def _common(p: argparse.ArgumentParser, default_out: str) -> None:
         type=parse_steps,
         default=None,
         help="spacing of the common step grid seeds are interpolated onto (default: median "
-        "logged spacing of each task)",
+        "logged spacing of each task; at most 1000 grid points per task)",
     )
     from_curves.add_argument(
         "--final-window",
@@ -102,7 +136,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="the paper's tables (performance, thresholds, speedups) from SOURCE",
         description="Performance, threshold (90/85/80/75%%) and speedup tables.",
     )
-    t.add_argument("source", nargs="?", default="results/runs", help=_SOURCE_HELP + " (default results/runs)")
+    t.add_argument(
+        "source", nargs="*", default=["results/runs"], help=_SOURCE_HELP + " (default results/runs)"
+    )
     t.add_argument(
         "--format",
         choices=("latex", "markdown", "csv"),
@@ -132,14 +168,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=parse_steps,
         default=None,
         help="budget in env steps for --na budget (default: run.json budget / the longest curve of "
-        "each task; paper: its largest table entry)",
+        "each task; paper: 1M)",
     )
     t.add_argument("--ddof", type=int, choices=(0, 1), default=0, help="std over seeds: ddof (default 0)")
     t.add_argument("--claims", action="store_true", help="recompute the paper's headline claims")
     t.add_argument(
         "--paper-dir", type=Path, default=None, help="where the paper's CSVs are (default results/paper)"
     )
-    _common(t, "results/tables")
+    t.add_argument(
+        "--export", type=Path, default=None, metavar="FILE.csv", help="also write the merged tidy curves"
+    )
+    _common(t, "results/tables", "; 0 = no intervals")
     t.set_defaults(func=run_tables)
 
     p = subparsers.add_parser(
@@ -147,9 +186,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="learning curves and rliable aggregates (PNG and PDF) from SOURCE",
         description="Learning curves per task and rliable aggregates across tasks.",
     )
-    p.add_argument("source", nargs="?", default="results/runs", help=_CURVES_HELP + " (default results/runs)")
-    p.add_argument("--reps", type=int, default=2000, help="bootstrap resamples (default 2000)")
-    p.add_argument("--seed", type=int, default=0, help="random state of every bootstrap (default 0)")
+    p.add_argument(
+        "source", nargs="*", default=["results/runs"], help=_CURVES_HELP + " (default results/runs)"
+    )
+    p.add_argument(
+        "--threshold",
+        type=float,
+        default=90.0,
+        help="learning curves: draw X%% of the reference's maximum and mark where each method reaches it "
+        "(default 90; 0 = none)",
+    )
     p.add_argument(
         "--band",
         choices=("ci", "std"),
@@ -162,7 +208,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="CSV task,min,max: min-max normalisation (default: divide by the reference's maximum)",
     )
-    _common(p, "results/plots")
+    _common(p, "results/plots", "")
     p.set_defaults(func=run_plots)
 
 

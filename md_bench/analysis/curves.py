@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import gzip
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -32,9 +33,10 @@ def numeric_column(df: pd.DataFrame, column: str, origin: str, line_offset: int 
     bad = values.isna() | ~np.isfinite(values.to_numpy(dtype=float, na_value=np.nan))
     if bad.any():
         first = int(np.flatnonzero(bad.to_numpy())[0])
+        raw = df[column].iloc[first]
+        got = "an empty value" if pd.isna(raw) else repr(raw) if isinstance(raw, str) else str(raw)
         raise UserError(
-            f"{origin}: line {first + line_offset}: column '{column}' must be a finite number, "
-            f"got {df[column].iloc[first]!r}"
+            f"{origin}: line {first + line_offset}: column '{column}' must be a finite number, got {got}"
         )
     return values.astype(float)
 
@@ -112,25 +114,32 @@ def read_scores_json(path: Path) -> pd.DataFrame:
             raise UserError(f"{where}: xs and ys must be lists of the same length")
         if not xs:
             raise UserError(f"{where}: no points (empty xs)")
+        for name in ("task", "method", "seed"):
+            if not str(rec[name]).strip():
+                raise UserError(f"{where}: {name} is empty")
+        for name, values in (("xs", xs), ("ys", ys)):
+            for j, v in enumerate(values):
+                if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                    raise UserError(f"{where}: {name}[{j}] must be a finite number, got {json.dumps(v)}")
         key = (str(rec["method"]), canonical_task(str(rec["task"])), str(rec["seed"]))
         if key in seen:
             raise UserError(
                 f"{path}: records {seen[key]} and {i} are both method={key[0]} task={key[1]} seed={key[2]}"
             )
         seen[key] = i
+        steps = np.asarray(xs, dtype=float)
+        if np.unique(steps).size < steps.size:
+            values, counts = np.unique(steps, return_counts=True)
+            raise UserError(f"{where}: duplicated step {values[counts > 1][0]:g} in xs")
         frames.append(
             pd.DataFrame(
                 {
-                    "algo": rec["method"],
-                    "task": rec["task"],
-                    "seed": rec["seed"],
-                    "step": xs,
-                    "return": ys,
+                    "algo": str(rec["method"]),
+                    "task": str(rec["task"]),
+                    "seed": str(rec["seed"]),
+                    "step": steps,
+                    "return": np.asarray(ys, dtype=float),
                 }
             )
         )
-        try:
-            validate_curves(frames[-1], where, line_offset=0)
-        except UserError as e:
-            raise UserError(str(e).replace(": line ", ": point ")) from None
     return validate_curves(pd.concat(frames, ignore_index=True), str(path))

@@ -1,13 +1,20 @@
-"""Method and task names as the paper prints them, and the paper's column order."""
+"""Method and task names as the paper prints them, the paper's column order, and `--label` display names."""
 
 from __future__ import annotations
+
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 
 from md_envs.suites import DMC20
 
 __all__ = [
+    "NAMES",
     "PAPER_METHODS",
     "PAPER_TASKS",
+    "Names",
     "canonical_task",
+    "is_dmc",
     "method_label",
     "order_methods",
     "order_tasks",
@@ -24,16 +31,29 @@ PAPER_TASKS: tuple[str, ...] = DMC20
 _LABELS: dict[str, tuple[str, str | None]] = {
     "dreamerv2": ("Dreamer V2", None),
     "dreamerv3": ("Dreamer V3", None),
-    "md_h10": ("Mind Dreamer", "10 Horizon"),
-    "md_h15": ("Mind Dreamer", "15 Horizon"),
-    "md_h5": ("Mind Dreamer", "5 Horizon"),
     "plan2explore": ("Plan2Explore", None),
+    "plan2explore_v3": ("Plan2Explore", "V3 backbone"),
+    "md": ("Mind Dreamer", None),
+    "md_literal": ("Mind Dreamer", "paper-literal"),
+    "md_no_rvf": ("Mind Dreamer", "w/o RVF"),
+    "md_no_ruf": ("Mind Dreamer", "w/o RUF"),
+    "md_no_mf": ("Mind Dreamer", "w/o L_mf"),
 }
+_HORIZON = re.compile(r"md_h(\d+)")
+
+# DreamerV3's scores files name one task differently from the suite (dm_control's domain is ball_in_cup).
+_TASK_ALIASES: dict[str, str] = {"ball_in_cup_catch": "cup_catch"}
 
 
 def canonical_task(name: str) -> str:
     """Task id without the suite prefix, so `dmc_walker_walk` (DreamerV3 scores) meets `walker_walk`."""
-    return name[4:] if name.startswith("dmc_") else name
+    name = name[4:] if name.startswith("dmc_") else name
+    return _TASK_ALIASES.get(name, name)
+
+
+def is_dmc(task: str) -> bool:
+    """A DeepMind Control task: returns lie in [0, 1000] (reward in [0, 1] for 1000 steps)."""
+    return task in DMC20
 
 
 def task_label(task: str) -> str:
@@ -42,8 +62,31 @@ def task_label(task: str) -> str:
 
 
 def method_label(method: str) -> tuple[str, str | None]:
-    """Header lines of a method's column; unknown methods use their id."""
-    return _LABELS.get(method, (method, None))
+    """Header lines of a column (`md_h15`: Mind Dreamer / 15 Horizon); unknown methods use their id."""
+    if method in _LABELS:
+        return _LABELS[method]
+    horizon = _HORIZON.fullmatch(method)
+    if horizon:
+        return ("Mind Dreamer", f"{horizon.group(1)} Horizon")
+    return (method, None)
+
+
+@dataclass(frozen=True)
+class Names:
+    """Display names: `--label` overrides, else the paper's, else the method id (ids stay the keys)."""
+
+    custom: Mapping[str, str] = field(default_factory=dict)
+
+    def head(self, method: str) -> tuple[str, str | None]:
+        """Header lines of a column."""
+        return (self.custom[method], None) if method in self.custom else method_label(method)
+
+    def __call__(self, method: str) -> str:
+        """The name on one line (`Mind Dreamer 15 Horizon`)."""
+        return " ".join(p for p in self.head(method) if p)
+
+
+NAMES = Names()
 
 
 def order_methods(methods: list[str] | set[str] | tuple[str, ...]) -> list[str]:

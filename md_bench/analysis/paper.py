@@ -16,6 +16,7 @@ from md_bench.analysis.tables import Cell, Table, mark_table
 from md_bench.errors import UserError
 
 __all__ = [
+    "PAPER_BUDGET_K",
     "PERCENTS",
     "MarkerMismatch",
     "PaperTables",
@@ -25,6 +26,11 @@ __all__ = [
 ]
 
 PERCENTS: tuple[int, ...] = (90, 85, 80, 75)
+# Budget (thousands of env steps) at which `--na budget` counts the paper's N/A cells: 1M env steps, the DMC
+# budget of DreamerV3's published runs; every entry outside the Plan2Explore column is below it (at most
+# 985.4k). The largest entry of all (3256.7k, Plan2Explore at 80% on Acrobot Swingup) would reward a method
+# for never reaching a threshold.
+PAPER_BUDGET_K = 1000.0
 MARKERS: tuple[str, ...] = ("bold", "underline", "none")
 PAPER_AVG_LABEL = "AVG. Score"
 RECOMPUTED_AVG_LABEL = "AVG. recomputed"

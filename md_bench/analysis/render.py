@@ -6,7 +6,7 @@ import csv
 import io
 import math
 
-from md_bench.analysis.labels import method_label, task_label
+from md_bench.analysis.labels import task_label
 from md_bench.analysis.tables import Cell, Table
 
 __all__ = ["FORMATS", "SUFFIX", "render", "to_csv", "to_latex", "to_markdown"]
@@ -18,19 +18,28 @@ _LATEX_LABELS = {"performance": "table-performance-comparison"}
 
 
 def _number(value: float, table: Table) -> str:
-    return f"{value:.{table.decimals}f}{table.unit}"
+    return "N/A" if math.isinf(value) else f"{value:.{table.decimals}f}{table.unit}"
+
+
+def _interval(cell: Cell, table: Table) -> str:
+    """` [low, high]`, with `; k/n` when only k of the n resamples reach the threshold."""
+    ci = cell.ci
+    if ci is None or math.isnan(ci.low):
+        return ""
+    hits = f"; {ci.hits}/{ci.reps}" if ci.hits < ci.reps else ""
+    return f" [{_number(ci.low, table)}, {_number(ci.high, table)}{hits}]"
 
 
 def cell_text(cell: Cell, table: Table, pm: str = "±") -> str:
-    """The printed text of a cell without its mark: `401.2 ± 4.6`, `763.5k`, `N/A`, `-` (missing)."""
+    """The printed text of a cell without its mark: `401.2 ± 4.6`, `763.5k [701.0k, 830.0k]`, `N/A`, `-`."""
     if cell.status == "na":
-        return "N/A"
+        return "N/A" + _interval(cell, table)
     if not cell.ok or math.isnan(cell.value):
         return "-"
     text = _number(cell.value, table)
     if cell.std is not None:
         text += f" {pm} {_number(cell.std, table)}"
-    return text + (f" ({cell.note})" if cell.note else "")
+    return text + (f" ({cell.note})" if cell.note else "") + _interval(cell, table)
 
 
 def _rows(table: Table) -> list[tuple[str, dict[str, Cell]]]:
@@ -40,7 +49,7 @@ def _rows(table: Table) -> list[tuple[str, dict[str, Cell]]]:
 
 def to_markdown(table: Table) -> str:
     """A GitHub table: **bold** best, <u>underlined</u> second, footer lines as notes."""
-    heads = [" ".join(p for p in method_label(m) if p) for m in table.methods]
+    heads = [table.names(m) for m in table.methods]
     lines = [f"**{table.title}**", "", "| Task | " + " | ".join(heads) + " |", "|---|" + "---:|" * len(heads)]
     for i, (label, row) in enumerate(_rows(table)):
         if i >= len(table.tasks):
@@ -61,8 +70,8 @@ def _latex_escape(text: str) -> str:
     return text
 
 
-def _latex_head(method: str) -> str:
-    first, second = method_label(method)
+def _latex_head(table: Table, method: str) -> str:
+    first, second = table.names.head(method)
     if second is None:
         return rf"\textbf{{{_latex_escape(first)}}}"
     return rf"\shortstack{{\textbf{{{_latex_escape(first)}}} \\ {_latex_escape(second)}}}"
@@ -80,7 +89,7 @@ def to_latex(table: Table) -> str:
         r"\begin{sc}",
         r"\begin{tabular}{l" + "c" * len(table.methods) + "}",
         r"\toprule",
-        "Task & " + " & ".join(_latex_head(m) for m in table.methods) + r" \\",
+        "Task & " + " & ".join(_latex_head(table, m) for m in table.methods) + r" \\",
         r"\midrule",
     ]
     for i, (name, row) in enumerate(_rows(table)):
@@ -103,11 +112,17 @@ def to_latex(table: Table) -> str:
 
 
 def to_csv(table: Table) -> str:
-    """Tidy rows `task,method,mean,std,marker,note` (the schema of `results/paper/`; N/A kept as N/A)."""
+    """Tidy rows `task,method,mean,std,marker,note` (the schema of `results/paper/`; N/A kept as N/A).
+
+    Tables with bootstrap intervals add `ci_low,ci_high,ci_hits` (`inf` = never reached; hits = k/n).
+    """
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(["task", "method", "mean", "std", "marker", "note"])
     rows = [(t, {m: table.cell(t, m) for m in table.methods}) for t in table.tasks] + table.summary
+    with_ci = any(c.ci is not None for _, row in rows for c in row.values())
+    writer.writerow(
+        ["task", "method", "mean", "std", "marker", "note"] + (["ci_low", "ci_high", "ci_hits"] * with_ci)
+    )
     for task, row in rows:
         for m in table.methods:
             cell = row.get(m, Cell(status="missing"))
@@ -115,7 +130,19 @@ def to_csv(table: Table) -> str:
                 continue
             mean = "N/A" if cell.status == "na" else f"{cell.value:.{table.decimals}f}"
             std = "" if cell.std is None or not cell.ok else f"{cell.std:.{table.decimals}f}"
-            writer.writerow([task, m, mean, std, cell.marker, cell.note])
+            line = [task, m, mean, std, cell.marker, cell.note]
+            if with_ci:
+                ci = cell.ci
+                line += (
+                    ["", "", ""]
+                    if ci is None
+                    else [
+                        f"{ci.low:.{table.decimals}f}",
+                        f"{ci.high:.{table.decimals}f}",
+                        f"{ci.hits}/{ci.reps}",
+                    ]
+                )
+            writer.writerow(line)
     return buf.getvalue()
 
 

@@ -1,10 +1,11 @@
-"""The two commands' work: load SOURCE, build tables or figures, write them to --out, print a summary."""
+"""The two commands' work: load the SOURCEs, build tables or figures, write them to --out, print a summary."""
 
 from __future__ import annotations
 
 import argparse
 import csv
 import io
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -18,14 +19,30 @@ from md_bench.analysis.aggregates import (
     read_norm_table,
     score_matrices,
 )
-from md_bench.analysis.claims import check_claims, format_claims
+from md_bench.analysis.claims import check_claims, format_claims, paper_findings
+from md_bench.analysis.curves import COLUMNS
+from md_bench.analysis.labels import Names
 from md_bench.analysis.outputs import write_atomic
-from md_bench.analysis.paper import PERCENTS, load_paper_tables, marker_mismatches
+from md_bench.analysis.paper import (
+    PAPER_BUDGET_K,
+    PERCENTS,
+    PaperTables,
+    load_paper_tables,
+    marker_mismatches,
+)
 from md_bench.analysis.render import SUFFIX, render, to_markdown
-from md_bench.analysis.sources import PAPER, load_curves, source_kind
+from md_bench.analysis.sources import DEFAULT_BIN, SourceSet, load_sources, resolve_method
 from md_bench.analysis.speedup import speedup_table
 from md_bench.analysis.stats import ThresholdSpec
-from md_bench.analysis.tables import Table, mark_table, performance_table, reference_maxima, threshold_tables
+from md_bench.analysis.tables import (
+    Table,
+    mark_table,
+    merge_tables,
+    performance_table,
+    reference_maxima,
+    rename_methods,
+    threshold_tables,
+)
 from md_bench.errors import UserError
 
 __all__ = ["plots_report", "tables_report"]
@@ -34,6 +51,7 @@ _MARK_RULE = (
     "Marks: bold = best, underline = second best, on the values as printed; ties share a mark "
     "(competition ranking 1, 1, 3); N/A is never marked."
 )
+PRINTED_AVG = "AVG. Score (paper, as printed)"
 
 
 def _csv_text(header: list[str], rows: list[list[object]]) -> str:
@@ -44,11 +62,33 @@ def _csv_text(header: list[str], rows: list[list[object]]) -> str:
     return buf.getvalue()
 
 
-def _paper_tables(args: argparse.Namespace) -> tuple[Table, list[Table], dict[str, float], list[str], dict]:
-    if args.reference != "dreamerv3":
-        raise UserError(
-            "paper: the paper's thresholds are relative to DreamerV3; --reference must be dreamerv3"
-        )
+def _out_dir(path: Path) -> Path:
+    """--out must be a directory (made if missing), not an existing file."""
+    if path.exists() and not path.is_dir():
+        raise UserError(f"{path}: --out is an existing file; give a directory (it is created if missing)")
+    return path
+
+
+def _sources(args: argparse.Namespace) -> SourceSet:
+    return load_sources(
+        list(args.source) or ["results/runs"],
+        args.label or [],
+        args.include_partial,
+        args.curve,
+        DEFAULT_BIN if args.bin is None else args.bin,
+    )
+
+
+def _reference(args: argparse.Namespace, src: SourceSet) -> str:
+    """--reference as a method id; the default follows a `--label N:dreamerv3=NEW` if only one exists."""
+    renamed = [lab.new for lab in args.label or [] if lab.source is not None and lab.old == args.reference]
+    if args.reference not in src.origin and len(renamed) == 1:
+        return renamed[0]
+    return resolve_method(args.reference, src.methods(), src.names)
+
+
+def _paper(args: argparse.Namespace, src: SourceSet) -> tuple[PaperTables, list[str]]:
+    """The paper's tables with `--label N:...` renames and display names, and the mismatched marks."""
     unknown = [p for p in args.thresholds if p not in PERCENTS]
     if unknown:
         raise UserError(
@@ -57,50 +97,78 @@ def _paper_tables(args: argparse.Namespace) -> tuple[Table, list[Table], dict[st
         )
     paper = load_paper_tables(args.paper_dir)
     chosen = [paper.thresholds[int(p)] for p in args.thresholds]
-    mismatches = [m for t in [paper.performance, *chosen] for m in marker_mismatches(t)]
-    steps = [c.value for t in paper.thresholds.values() for c in t.cells.values() if c.ok]
-    budget_k = args.budget / 1000.0 if args.budget else max(steps)
-    lines = [m.line() for m in mismatches]
-    notes = [
-        "Source: the paper's reported numbers (results/paper/); the options for curves do not apply.",
-        _MARK_RULE + f" {len(mismatches)} of the paper's marks differ (marker_mismatches.txt).",
-    ]
-    extra = {
-        "mismatches": lines,
-        "printed_avg": {m: c.value for m, c in paper.performance.summary[0][1].items()},
-        "budget_k": budget_k,
-    }
-    return (
-        mark_table(paper.performance),
-        [mark_table(t) for t in chosen],
-        {t: budget_k for t in paper.performance.tasks},
-        notes,
-        extra,
+    mismatches = [m.line() for t in [paper.performance, *chosen] for m in marker_mismatches(t)]
+    renamed = PaperTables(
+        performance=rename_methods(paper.performance, src.paper_renames, src.names),
+        thresholds={p: rename_methods(t, src.paper_renames, src.names) for p, t in paper.thresholds.items()},
     )
+    return renamed, mismatches
 
 
 def tables_report(args: argparse.Namespace) -> int:
-    """`md-bench tables`: performance, threshold and speedup tables (and `--claims`)."""
-    kind = source_kind(args.source)
-    if kind == PAPER:
-        perf, thresholds, budgets, notes, extra = _paper_tables(args)
-        ref_max: dict[str, float] = {}
+    """`md-bench tables`: performance, threshold and speedup tables (and `--claims`, `--export`)."""
+    out = _out_dir(args.out)
+    src = _sources(args)
+    names = src.names
+    reference = _reference(args, src)
+    notes = list(src.notes)
+    mismatches: list[str] = []
+    paper = None
+    budget = (args.budget / 1000.0) if args.budget else None
+    if src.has_paper:
+        paper, mismatches = _paper(args, src)
+        if src.curves is None and reference != src.paper_renames.get("dreamerv3", "dreamerv3"):
+            raise UserError(
+                "paper: the paper's thresholds are relative to DreamerV3; --reference must be dreamerv3"
+            )
+        notes.append(_MARK_RULE + f" {len(mismatches)} of the paper's marks differ (marker_mismatches.txt).")
     else:
+        notes.append(_MARK_RULE)
+    ref_max: dict[str, float] = {}
+    budgets_k: dict[str, float] = {}
+    perf_parts: list[Table] = []
+    thr_parts: list[list[Table]] = []
+    if src.curves is not None:
+        if reference not in set(src.curves["algo"]):
+            raise UserError(
+                f"--reference {names(reference)!r} comes from {src.origin[reference]}, which has no learning "
+                "curves: the thresholds of the curves need its maximum return; choose a method with curves "
+                "(e.g. add results/published/dmc_vision-dreamerv3.json.gz)"
+            )
         spec = ThresholdSpec(
-            reference=args.reference,
+            reference=reference,
             ref_max=args.ref_max,
             hit=args.hit,
             smooth=args.smooth,
             grid_step=args.grid_step,
+            reps=args.reps,
+            seed=args.seed,
         )
-        src = load_curves(args.source, args.include_partial, args.curve)
-        perf = performance_table(src.curves, args.final_window, args.ddof)
-        thresholds, ref_max = threshold_tables(src.curves, spec, tuple(args.thresholds))
-        budgets = {t: (args.budget or b) / 1000.0 for t, b in src.budgets.items()}
-        notes = src.notes + [_MARK_RULE]
-        extra = {"mismatches": [], "printed_avg": None, "budget_k": max(budgets.values())}
-    speedups = [speedup_table(t, args.reference, args.na, budgets) for t in thresholds]
-    out: Path = args.out
+        perf_parts.append(performance_table(src.curves, args.final_window, args.ddof, names))
+        thresholds, ref_max = threshold_tables(src.curves, spec, tuple(args.thresholds), names)
+        thr_parts.append(thresholds)
+        budgets_k = {t: budget or b / 1000.0 for t, b in src.budgets.items()}
+    if paper is not None:
+        perf = paper.performance
+        if src.curves is not None:  # beside curves, the printed average is one labelled row among others
+            perf = replace(perf, summary=[(PRINTED_AVG, perf.summary[0][1])])
+        perf_parts.append(mark_table(perf))
+        thr_parts.append([mark_table(paper.thresholds[int(p)]) for p in args.thresholds])
+        budgets_k = {t: max(budgets_k.get(t, 0.0), budget or PAPER_BUDGET_K) for t in paper.performance.tasks}
+    if len(perf_parts) == 1:
+        perf, thresholds = perf_parts[0], thr_parts[0]
+    else:
+        both = "Columns from curves beside the paper's printed columns; marks over all of them."
+
+        def footer(parts: list[Table]) -> list[str]:  # each part's notes, less its own average rule
+            return [line for part in parts for line in part.footer if not line.startswith("AVG.")] + [both]
+
+        perf = merge_tables(perf_parts, footer(perf_parts))
+        perf.footer.append(f"{PRINTED_AVG} = the paper's printed row, which is not the mean of its rows.")
+        thresholds = [
+            merge_tables(list(parts), footer(list(parts))) for parts in zip(*thr_parts, strict=True)
+        ]
+    speedups = [speedup_table(t, reference, args.na, budgets_k) for t in thresholds]
     written = []
     for table in [perf, *thresholds, *speedups]:
         table.footer += notes
@@ -108,24 +176,56 @@ def tables_report(args: argparse.Namespace) -> int:
         print(to_markdown(table))
     if ref_max:
         rows = [[t, f"{m:.6g}"] for t, m in ref_max.items()]
-        written.append(
-            write_atomic(out / "reference_max.csv", _csv_text(["task", f"{args.reference}_max"], rows))
-        )
-    if extra["mismatches"]:
-        text = "Paper marks that do not follow from its numbers:\n" + "\n".join(extra["mismatches"]) + "\n"
+        written.append(write_atomic(out / "reference_max.csv", _csv_text(["task", f"{reference}_max"], rows)))
+    if mismatches:
+        text = "Paper marks that do not follow from its numbers:\n" + "\n".join(mismatches) + "\n"
         written.append(write_atomic(out / "marker_mismatches.txt", text))
         print(text)
     if args.claims:
-        thr90 = next((t for t in thresholds if t.key == "threshold_90"), None)
-        if thr90 is None:
-            raise UserError("--claims needs the 90% table: include 90 in --thresholds")
-        text = format_claims(
-            check_claims(perf, thr90, args.reference, extra["budget_k"], extra["printed_avg"])
-        )
-        written.append(write_atomic(out / "claims.txt", text))
-        print(text)
-    print(f"wrote {len(written)} files to {out}: {', '.join(p.name for p in written)}")
+        written.append(_claims(args, out, paper, perf, thresholds, reference, budgets_k))
+    if args.export:
+        written.append(_export(args.export, src))
+    print(
+        f"wrote {len(written)} files to {out}: "
+        + ", ".join(p.name if p.parent == out else str(p) for p in written)
+    )
     return 0
+
+
+def _claims(
+    args,
+    out: Path,
+    paper: PaperTables | None,
+    perf: Table,
+    thresholds: list[Table],
+    reference: str,
+    budgets_k: dict[str, float],
+) -> Path:
+    """claims.txt: the claims on the paper's own tables when `paper` is a source, else on the curves."""
+    if 90 not in args.thresholds:
+        raise UserError("--claims needs the 90% table: include 90 in --thresholds")
+    if paper is not None:
+        printed = {m: c.value for m, c in paper.performance.summary[0][1].items()}
+        budget = args.budget / 1000.0 if args.budget else PAPER_BUDGET_K
+        checks = check_claims(paper.performance, paper.thresholds[90], "dreamerv3", budget, printed)
+        findings = paper_findings(paper.performance, paper.thresholds, printed, budget)
+    else:
+        thr90 = next(t for t in thresholds if t.key == "threshold_90")
+        checks = check_claims(perf, thr90, reference, max(budgets_k.values()), None)
+        findings = None
+    text = format_claims(checks, findings)
+    print(text)
+    return write_atomic(out / "claims.txt", text)
+
+
+def _export(path: Path, src: SourceSet) -> Path:
+    """--export: the merged tidy curves, as analysed (binned, partial seeds left out, renamed)."""
+    if src.curves is None:
+        raise UserError("--export writes learning curves, and paper has none; give a curve SOURCE too")
+    if path.is_dir():
+        raise UserError(f"{path}: --export is a directory; give a file name such as merged.csv")
+    data = src.curves[list(COLUMNS)]
+    return write_atomic(path, data.to_csv(index=False, float_format="%.6g"))
 
 
 def _aggregate_rows(points: dict, intervals: dict) -> list[list[object]]:
@@ -134,6 +234,18 @@ def _aggregate_rows(points: dict, intervals: dict) -> list[list[object]]:
         for m in points
         for j, name in enumerate(METRICS)
     ]
+
+
+def _legend_names(src: SourceSet) -> Names:
+    """Display names with their source and seed counts, for the learning-curve legend."""
+    assert src.curves is not None
+    seeds = src.curves.groupby(["algo", "task"])["seed"].nunique().groupby(level="algo").agg(["min", "max"])
+    out = {}
+    for m in src.curves["algo"].unique():
+        lo, hi = int(seeds.loc[m, "min"]), int(seeds.loc[m, "max"])
+        count = f"{lo}" if lo == hi else f"{lo}-{hi}"
+        out[str(m)] = f"{src.names(m)} ({Path(src.origin[m]).name}, {count} seed{'s' if hi > 1 else ''})"
+    return Names(out)
 
 
 def plots_report(args: argparse.Namespace) -> int:
@@ -148,34 +260,56 @@ def plots_report(args: argparse.Namespace) -> int:
 
     if args.reps < 1:
         raise UserError(f"--reps must be >= 1, got {args.reps}")
-    src = load_curves(args.source, args.include_partial, args.curve)
+    out = _out_dir(args.out)
+    src = _sources(args)
+    if src.curves is None:
+        raise UserError(
+            "paper: the paper ships tables, not learning curves; give a results directory, "
+            "a .csv or a .json/.json.gz scores file"
+        )
+    names = src.names
+    notes = list(src.notes)
+    if src.has_paper:
+        notes.append("paper: tables only, so it is not in the figures.")
+    curves = src.curves
+    reference = _reference(args, src) if not args.norm_table else None
     spec = ThresholdSpec(
-        reference=args.reference, ref_max=args.ref_max, smooth=args.smooth, grid_step=args.grid_step
+        reference=reference or "", ref_max=args.ref_max, smooth=args.smooth, grid_step=args.grid_step
     )
     if args.norm_table:
         minmax, ref_max = read_norm_table(args.norm_table), None
         xlabel = f"Min-max normalised score ({args.norm_table.name})"
     else:
-        if args.reference not in set(src.curves["algo"]):
+        if reference not in set(curves["algo"]):
             raise UserError(
-                f"reference method {args.reference!r} is not in {args.source}; choose one with "
+                f"reference method {names(reference)!r} has no learning curves; choose one with "
                 "--reference or give --norm-table"
             )
-        minmax, ref_max = None, reference_maxima(src.curves, spec)
-        xlabel = f"Score / {args.reference}'s maximum return per task"
-    out: Path = args.out
+        minmax, ref_max = None, reference_maxima(curves, spec)
+        xlabel = f"Score / {names(reference)}'s maximum return per task"
+    level = args.threshold / 100.0 if args.threshold and ref_max else None
     written = save_figure(
-        plot_learning_curves(src.curves, spec.grid_step, spec.smooth, args.band, args.reps, args.seed),
+        plot_learning_curves(
+            curves,
+            spec.grid_step,
+            spec.smooth,
+            args.band,
+            args.reps,
+            args.seed,
+            names=_legend_names(src),
+            thresholds={t: level * m for t, m in ref_max.items()} if level else None,
+            threshold_label=f"{args.threshold:g}% of {names(reference)}'s maximum" if level else "",
+        ),
         out,
         "curves",
     )
-    matrices, tasks, agg_notes = score_matrices(src.curves, args.final_window, ref_max, minmax)
+    matrices, tasks, agg_notes = score_matrices(curves, args.final_window, ref_max, minmax, names)
     points, intervals = interval_estimates(matrices, args.reps, args.seed)
-    written += save_figure(plot_aggregates(points, intervals, xlabel), out, "aggregates")
+    written += save_figure(plot_aggregates(points, intervals, xlabel, names), out, "aggregates")
     top = max(float(np.max(s)) for s in matrices.values())
     taus = np.linspace(0.0, max(1.0, top) * 1.02, 103)
     profiles, profile_cis = performance_profiles(matrices, taus, args.reps, args.seed)
-    written += save_figure(plot_profiles(taus, profiles, profile_cis, xlabel), out, "profiles")
+    written += save_figure(plot_profiles(taus, profiles, profile_cis, xlabel, names), out, "profiles")
     written.append(
         write_atomic(
             out / "aggregates.csv",
@@ -211,7 +345,7 @@ def plots_report(args: argparse.Namespace) -> int:
     ]
     for m in points:
         lines.append(
-            f"| {m} | "
+            f"| {names(m)} | "
             + " | ".join(
                 f"{points[m][j]:.3f} [{intervals[m][0, j]:.3f}, {intervals[m][1, j]:.3f}]"
                 for j in range(len(METRICS))
@@ -221,7 +355,7 @@ def plots_report(args: argparse.Namespace) -> int:
     pairs = improvement_pairs(list(matrices))
     if pairs:
         poi, poi_ci = probability_of_improvement(matrices, pairs, args.reps, args.seed)
-        written += save_figure(plot_improvement(poi, poi_ci), out, "improvement")
+        written += save_figure(plot_improvement(poi, poi_ci, names), out, "improvement")
         rows = [
             [
                 *k.split(","),
@@ -235,10 +369,13 @@ def plots_report(args: argparse.Namespace) -> int:
             write_atomic(out / "improvement.csv", _csv_text(["x", "y", "p", "ci_low", "ci_high"], rows))
         )
         lines += ["", "Probability of improvement P(X > Y):"] + [
-            f"- {x} > {y}: {p} [{lo}, {hi}]" for x, y, p, lo, hi in rows
+            f"- {names(x)} > {names(y)}: {p} [{lo}, {hi}]" for x, y, p, lo, hi in rows
         ]
     else:
-        lines += ["", "No probability of improvement: it needs an MD variant (md_*) and another method."]
-    print("\n".join(src.notes + agg_notes + [""] + lines))
+        lines += [
+            "",
+            "No probability of improvement: it needs a Mind Dreamer variant (md*) and another method.",
+        ]
+    print("\n".join(notes + agg_notes + [""] + lines))
     print(f"wrote {len(written)} files to {out}: {', '.join(p.name for p in written)}")
     return 0

@@ -17,13 +17,28 @@ from md_bench.analysis.curves import numeric_column, seed_key, validate_curves
 from md_bench.analysis.labels import canonical_task
 from md_bench.errors import UserError
 
-__all__ = ["CURVE_FILES", "Run", "find_run_dirs", "load_results_tree", "read_run", "read_run_curve"]
+__all__ = [
+    "CURVES",
+    "CURVE_FILES",
+    "Run",
+    "describe_curve",
+    "find_run_dirs",
+    "load_results_tree",
+    "read_run",
+    "read_run_curve",
+]
 
 RUN_STATUSES: tuple[str, ...] = ("running", "done", "failed")
+CURVES: tuple[str, ...] = ("eval", "train")
 # Which file a curve comes from: evaluation with the mode policy, or every training episode.
 CURVE_FILES: dict[str, tuple[str, tuple[str, ...]]] = {
     "eval": ("eval.csv", ("step", "return", "episodes")),
-    "scores": ("scores.csv", ("step", "return", "length")),
+    "train": ("scores.csv", ("step", "return", "length")),
+}
+# What each curve is when run.json does not say (runs written before it recorded `curves`).
+_CURVE_MEANING: dict[str, dict[str, str]] = {
+    "eval": {"curve": "evaluation", "policy": "mode"},
+    "train": {"curve": "training", "policy": "sampled"},
 }
 
 
@@ -38,6 +53,7 @@ class Run:
     status: str
     env_steps: float
     budget: float
+    curves: tuple[tuple[str, str, str], ...] = ()  # run.json `curves`: (file, curve kind, policy)
 
     @property
     def partial(self) -> bool:
@@ -46,8 +62,14 @@ class Run:
 
 
 def find_run_dirs(root: Path) -> list[Path]:
-    """Every directory under `root` (any depth, `root` included) holding a `run.json`."""
-    return sorted(p.parent for p in Path(root).rglob("run.json"))
+    """Every directory under `root` (any depth, `root` included) holding a `run.json`.
+
+    Folders `restarted-<time>/` hold what `md-bench run --restart` moved aside (the training layer's
+    `RESTART_PREFIX`); they are not runs of their own.
+    """
+    root = Path(root)
+    found = (p.parent for p in root.rglob("run.json"))
+    return sorted(d for d in found if not any(p.startswith("restarted-") for p in d.relative_to(root).parts))
 
 
 def read_run(path: Path) -> Run:
@@ -70,14 +92,37 @@ def read_run(path: Path) -> Run:
             numbers[key] = float(meta[key])
         except (TypeError, ValueError):
             raise UserError(f"{meta_path}: {key} must be a number, got {meta[key]!r}") from None
+    recorded = meta.get("curves")
+    curves = ()
+    if isinstance(recorded, dict):
+        curves = tuple(
+            (str(name), str(info.get("curve", "")), str(info.get("policy", "")))
+            for name, info in recorded.items()
+            if isinstance(info, dict)
+        )
     return Run(
         path=Path(path),
         algo=str(meta["algo"]),
         task=canonical_task(str(meta["task"])),
         seed=str(meta["seed"]),
         status=meta["status"],
+        curves=curves,
         **numbers,
     )
+
+
+def describe_curve(runs: list[Run], curve: str) -> str:
+    """Which curve of the runs a number comes from: the file, and the episodes and policy behind it.
+
+    From run.json `curves` where the runs record it (saying so), else from what the training loop writes.
+    """
+    name = CURVE_FILES[curve][0]
+    recorded = {(kind, policy) for r in runs for file, kind, policy in r.curves if file == name}
+    if recorded:
+        parts = sorted(f"{kind} episodes, {policy} policy" for kind, policy in recorded)
+        return f"{name} ({' / '.join(parts)}, as run.json records)"
+    meaning = _CURVE_MEANING[curve]
+    return f"{name} ({meaning['curve']} episodes, {meaning['policy']} policy)"
 
 
 def read_run_curve(run: Run, curve: str = "eval") -> pd.DataFrame:
@@ -101,7 +146,7 @@ def read_run_curve(run: Run, curve: str = "eval") -> pd.DataFrame:
         what = "evaluations" if curve == "eval" else "training episodes"
         raise UserError(f"{path}: no {what} (only the header); the run has not logged any yet")
     df["algo"], df["task"], df["seed"] = run.algo, run.task, run.seed
-    if curve == "scores":
+    if curve == "train":
         # With parallel envs several episodes can end on the same env step: one point per step, their mean.
         steps, returns = numeric_column(df, "step", str(path)), numeric_column(df, "return", str(path))
         df = pd.DataFrame({"step": steps, "return": returns}).groupby("step", as_index=False)["return"].mean()
@@ -111,8 +156,8 @@ def read_run_curve(run: Run, curve: str = "eval") -> pd.DataFrame:
 
 def load_results_tree(
     root: Path, include_partial: bool = False, curve: str = "eval"
-) -> tuple[pd.DataFrame, list[str], dict[str, float]]:
-    """Curves of every run under `root`, notes on what was included, and the largest budget per task."""
+) -> tuple[pd.DataFrame, list[str], dict[str, float], list[Run]]:
+    """Curves of every run under `root`, notes on what was included, the largest budget per task, the runs."""
     dirs = find_run_dirs(root)
     if not dirs:
         raise UserError(f"{root}: no run directories (no run.json at any depth)")
@@ -154,4 +199,5 @@ def load_results_tree(
         data.sort_values(["algo", "task", "seed", "step"], kind="stable").reset_index(drop=True),
         notes,
         budgets,
+        used,
     )

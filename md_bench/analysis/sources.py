@@ -1,4 +1,12 @@
-"""What SOURCE means: `paper`, a results tree of run directories, a tidy CSV, or a DreamerV3 scores file."""
+"""What SOURCE means (`paper`, a results tree, a tidy CSV, a DreamerV3 scores file); several read as one.
+
+Per-episode curves (scores files, and a run's `scores.csv` with `--curve train`) are binned into env-step
+windows before anything else (`align.bin_points`). A seed of a file source is complete when it ends within
+a tolerance of the longest seed of its method and task. Methods keep their ids as keys; `--label OLD=NEW`
+gives a display name, `--label N:OLD=NEW` renames a method of the N-th SOURCE (the way to put two methods
+of the same name, e.g. one's own DreamerV3 and the published one, side by side), and a method name that
+two sources share is an error naming both.
+"""
 
 from __future__ import annotations
 
@@ -7,28 +15,83 @@ from pathlib import Path
 
 import pandas as pd
 
-from md_bench.analysis.align import median_spacing
+from md_bench.analysis.align import bin_points, median_spacing, steps_text
 from md_bench.analysis.curves import read_scores_json, read_tidy_csv
-from md_bench.analysis.rundirs import CURVE_FILES, load_results_tree
+from md_bench.analysis.labels import PAPER_METHODS, Names, order_methods
+from md_bench.analysis.rundirs import CURVE_FILES, CURVES, describe_curve, load_results_tree
 from md_bench.errors import UserError
 
-__all__ = ["PAPER", "CurveSource", "load_curves", "source_kind"]
+__all__ = [
+    "DEFAULT_BIN",
+    "PAPER",
+    "TOLERANCE",
+    "CurveSource",
+    "Label",
+    "SourceSet",
+    "default_curve",
+    "load_curves",
+    "load_sources",
+    "resolve_method",
+    "source_kind",
+]
 
 PAPER = "paper"
+DEFAULT_BIN = 10_000.0  # env steps per window of per-episode curves
+TOLERANCE = 0.01  # a file's seed is complete within this fraction of its longest seed (or one bin)
 _ALLOWED = (
     "'paper', a results directory of runs, a .csv file (algo,task,seed,step,return) "
     "or a .json/.json.gz DreamerV3 scores file"
 )
 
 
+@dataclass(frozen=True)
+class Label:
+    """`--label [N:]OLD=NEW`: a display name, or (with N) a new name for a method of the N-th SOURCE."""
+
+    old: str
+    new: str
+    source: int | None = None  # 1-based position among the SOURCEs
+
+    @classmethod
+    def parse(cls, text: str) -> Label:
+        """`OLD=NEW` or `N:OLD=NEW`; ValueError with a message on anything else."""
+        old, sep, new = text.partition("=")
+        source = None
+        head, colon, rest = old.partition(":")
+        if colon and head.strip().isdigit():
+            source, old = int(head), rest
+        if not sep or not old.strip() or not new.strip():
+            raise ValueError(f"expected OLD=NEW or N:OLD=NEW (N = position of the SOURCE), got {text!r}")
+        return cls(old.strip(), new.strip(), source)
+
+
 @dataclass
 class CurveSource:
-    """Learning curves plus what was included or left out, and each task's budget in env steps."""
+    """Learning curves plus what was included or left out, each task's budget, and which curve they are."""
 
     label: str
     curves: pd.DataFrame
     notes: list[str] = field(default_factory=list)
     budgets: dict[str, float] = field(default_factory=dict)
+    curve_text: str = ""
+
+
+@dataclass
+class SourceSet:
+    """Several SOURCEs as one set of methods: curves of the curve sources, and where each method is from."""
+
+    specs: list[str]
+    curves: pd.DataFrame | None  # None when `paper` is the only source
+    names: Names
+    origin: dict[str, str]  # method id -> the SOURCE it comes from
+    notes: list[str] = field(default_factory=list)
+    budgets: dict[str, float] = field(default_factory=dict)
+    paper_renames: dict[str, str] = field(default_factory=dict)  # the paper's method ids -> new ids
+    has_paper: bool = False
+
+    def methods(self) -> list[str]:
+        """Every method id, in the paper's order then alphabetically."""
+        return order_methods(list(self.origin))
 
 
 def source_kind(spec: str) -> str:
@@ -48,28 +111,50 @@ def source_kind(spec: str) -> str:
     raise UserError(f"{spec}: unknown kind of source; SOURCE is {_ALLOWED}")
 
 
-def _split_partial(curves: pd.DataFrame, include_partial: bool) -> tuple[pd.DataFrame, list[str]]:
+def default_curve(kinds: list[str]) -> str:
+    """Training episodes when a DreamerV3 scores file (training-episode returns) is among the sources."""
+    return "train" if "scores" in kinds else "eval"
+
+
+def _split_partial(
+    curves: pd.DataFrame, include_partial: bool, width: float | None
+) -> tuple[pd.DataFrame, list[str]]:
     """Partial seeds of a file source (it has no run status).
 
-    A seed is partial if it ends more than one logged spacing before the longest seed of its method and task.
+    A seed is partial if it ends more than a tolerance before the longest seed of its method and task: the
+    larger of TOLERANCE of that seed's last step and one bin (`width`; unbinned: the median logged spacing).
     """
     last = curves.groupby(["algo", "task", "seed"])["step"].max()
     short = []
     for (algo, task), group in last.groupby(level=["algo", "task"]):
-        spacing = median_spacing(curves[(curves["algo"] == algo) & (curves["task"] == task)])
-        short += [key for key, v in group.items() if v < group.max() - spacing]
+        spacing = width or median_spacing(curves[(curves["algo"] == algo) & (curves["task"] == task)])
+        tolerance = max(TOLERANCE * group.max(), spacing)
+        short += [key for key, v in group.items() if v < group.max() - tolerance]
     if not short:
         return curves, []
     listing = "; ".join(f"{a}/{t}/seed {s} (ends at {last[(a, t, s)]:g})" for a, t, s in short)
+    rule = f"more than max({TOLERANCE:.0%} of the longest seed, one bin or logged spacing) short"
     if include_partial:
-        return curves, [f"partial seeds included (--include-partial): {listing}"]
+        return curves, [f"partial seeds ({rule}) included (--include-partial): {listing}"]
     keys = pd.MultiIndex.from_frame(curves[["algo", "task", "seed"]])
     kept = curves[~keys.isin(short)].reset_index(drop=True)
-    return kept, [f"partial seeds excluded (pass --include-partial to include them): {listing}"]
+    return kept, [f"partial seeds ({rule}) excluded (pass --include-partial to include them): {listing}"]
 
 
-def load_curves(spec: str, include_partial: bool = False, curve: str = "eval") -> CurveSource:
-    """Learning curves from SOURCE (not `paper`, which holds tables, not curves)."""
+def _bin_text(width: float) -> str:
+    return (
+        f"binned into {steps_text(width)}-env-step windows (--bin): a point at step t is the mean return "
+        f"of the episodes that ended in (t - {steps_text(width)}, t]"
+    )
+
+
+def load_curves(
+    spec: str, include_partial: bool = False, curve: str = "eval", bin_steps: float = DEFAULT_BIN
+) -> CurveSource:
+    """Learning curves from SOURCE (not `paper`, which holds tables, not curves).
+
+    `bin_steps` (0 = none) bins the per-episode curves: scores files, and run directories' `scores.csv`.
+    """
     kind = source_kind(spec)
     if kind == PAPER:
         raise UserError(
@@ -77,16 +162,128 @@ def load_curves(spec: str, include_partial: bool = False, curve: str = "eval") -
             "a .csv or a .json/.json.gz scores file"
         )
     if curve not in CURVE_FILES:
-        raise UserError(f"--curve must be one of {', '.join(CURVE_FILES)}, got {curve!r}")
+        raise UserError(f"--curve must be one of {', '.join(CURVES)}, got {curve!r}")
+    if bin_steps < 0:
+        raise UserError(f"--bin must be >= 0 env steps (0 = no binning), got {bin_steps:g}")
     if kind == "tree":
-        curves, notes, budgets = load_results_tree(Path(spec), include_partial, curve)
-        notes.append(f"Curves: {CURVE_FILES[curve][0]} of each run (--curve {curve}); step = env steps.")
-        return CurveSource(spec, curves, notes, budgets)
+        curves, notes, budgets, runs = load_results_tree(Path(spec), include_partial, curve)
+        text = f"{spec}: {describe_curve(runs, curve)} of each run (--curve {curve})"
+        if curve == "train" and bin_steps:
+            curves, text = bin_points(curves, bin_steps), f"{text}, {_bin_text(bin_steps)}"
+        return CurveSource(spec, curves, notes, budgets, text + "; step = env steps.")
+    per_episode = kind == "scores"
+    width = bin_steps if per_episode and bin_steps else None
     curves = read_tidy_csv(Path(spec)) if kind == "csv" else read_scores_json(Path(spec))
-    curves, notes = _split_partial(curves, include_partial)
+    curves, notes = _split_partial(curves, include_partial, width)
+    if width:
+        curves = bin_points(curves, width)
     budgets = {str(t): float(s) for t, s in curves.groupby("task")["step"].max().items()}
     n_runs = curves.groupby(["algo", "task", "seed"]).ngroups
     notes.insert(
-        0, f"{spec}: {n_runs} runs ({curves['algo'].nunique()} methods, {curves['task'].nunique()} tasks)"
+        0,
+        f"{spec}: {n_runs} runs (seeds x tasks x methods) of {curves['algo'].nunique()} method(s) on "
+        f"{curves['task'].nunique()} task(s)",
     )
-    return CurveSource(spec, curves, notes, budgets)
+    if per_episode:
+        text = (
+            f"{spec}: training episodes of the sampled policy (DreamerV3 scores file, one point per episode)"
+        )
+        text += f", {_bin_text(width)}" if width else ", not binned (--bin 0)"
+    else:
+        text = f"{spec}: the returns as given (a tidy CSV does not record which episodes or policy)"
+    return CurveSource(spec, curves, notes, budgets, text + "; step = env steps.")
+
+
+def resolve_method(name: str, methods: list[str], names: Names, what: str = "--reference") -> str:
+    """A method id from its id or its display name; a `UserError` listing both otherwise."""
+    if name in methods:
+        return name
+    by_name = [m for m in methods if names(m) == name]
+    if len(by_name) == 1:
+        return by_name[0]
+    listing = ", ".join(m if names(m) == m else f"{m} ({names(m)})" for m in methods)
+    raise UserError(f"{what} {name!r} is not a method of the sources (methods: {listing})")
+
+
+def load_sources(
+    specs: list[str],
+    labels: list[Label] | tuple[Label, ...] = (),
+    include_partial: bool = False,
+    curve: str | None = None,
+    bin_steps: float = DEFAULT_BIN,
+) -> SourceSet:
+    """Every SOURCE, renamed by `--label N:OLD=NEW`, checked for clashes, display names from `--label`."""
+    kinds = [source_kind(s) for s in specs]
+    curve = curve or default_curve(kinds)
+    loaded: list[CurveSource | None] = [
+        None if k == PAPER else load_curves(s, include_partial, curve, bin_steps)
+        for s, k in zip(specs, kinds, strict=True)
+    ]
+    methods = [
+        list(PAPER_METHODS) if src is None else order_methods(list(src.curves["algo"].unique()))
+        for src in loaded
+    ]
+    paper_renames: dict[str, str] = {}
+    for label in (lab for lab in labels if lab.source is not None):
+        i = label.source - 1
+        if not 0 <= i < len(specs):
+            raise UserError(
+                f"--label {label.source}:{label.old}={label.new}: there are only {len(specs)} SOURCEs "
+                "(N counts them from 1)"
+            )
+        if label.old not in methods[i]:
+            raise UserError(
+                f"--label {label.source}:{label.old}={label.new}: SOURCE {label.source} ({specs[i]}) has no "
+                f"method {label.old!r} (it has: {', '.join(methods[i])})"
+            )
+        methods[i] = [label.new if m == label.old else m for m in methods[i]]
+        src = loaded[i]
+        if src is None:
+            paper_renames[label.old] = label.new
+        else:
+            src.curves["algo"] = src.curves["algo"].replace({label.old: label.new})
+    origin: dict[str, str] = {}
+    for i, spec in enumerate(specs):
+        for m in methods[i]:
+            if m in origin:
+                j = specs.index(origin[m]) + 1
+                raise UserError(
+                    f"method {m!r} is in two sources, {origin[m]} and {spec}; give one of them another name "
+                    f"with --label {j}:{m}=NEW or --label {i + 1}:{m}=NEW (N = the SOURCE's position)"
+                )
+            origin[m] = spec
+    ids = list(origin)
+    custom: dict[str, str] = {}
+    for label in (lab for lab in labels if lab.source is None):
+        custom[resolve_method(label.old, ids, Names(custom), f"--label {label.old}={label.new}:")] = label.new
+    names = Names(custom)
+    shown: dict[str, str] = {}
+    for m in ids:
+        if names(m) in shown:
+            raise UserError(
+                f"methods {shown[names(m)]!r} and {m!r} would both be shown as {names(m)!r}; give one of "
+                "them another --label"
+            )
+        shown[names(m)] = m
+    curve_sources = [src for src in loaded if src is not None]
+    notes = [n for src in curve_sources for n in src.notes]
+    notes += ["Curves: " + src.curve_text for src in curve_sources]
+    if PAPER in kinds:
+        notes.append(
+            "paper: the paper's printed numbers (results/paper/); the paper does not say whether its curves "
+            "are evaluation or training episodes."
+        )
+    budgets: dict[str, float] = {}
+    for src in curve_sources:
+        for task, b in src.budgets.items():
+            budgets[task] = max(budgets.get(task, 0.0), b)
+    return SourceSet(
+        specs=list(specs),
+        curves=pd.concat([s.curves for s in curve_sources], ignore_index=True) if curve_sources else None,
+        names=names,
+        origin=origin,
+        notes=notes,
+        budgets=budgets,
+        paper_renames=paper_renames,
+        has_paper=PAPER in kinds,
+    )

@@ -2,12 +2,16 @@
 
 Per task, speedup = steps_reference / steps_method (Tables threshold-90..75). N/A (never reached) is either
 excluded (the task leaves that method's averages) or counted at the budget, and the table says which.
+Where both threshold cells carry bootstrap resamples, every speedup (per task, mean of ratios, ratio of mean
+steps) gets the interval of the same statistic over the paired resamples; a resample that never reaches
+the threshold counts as never (or at the budget with `--na budget`), so a ratio bound can be 0 or N/A.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from md_bench.analysis.stats import Interval, percentile_interval
 from md_bench.analysis.tables import Cell, Table
 from md_bench.errors import UserError
 
@@ -25,31 +29,61 @@ def _steps(cell: Cell, na: str, budget_k: float) -> tuple[float | None, bool]:
     return None, False
 
 
+def _boot(cell: Cell, na: str, budget_k: float) -> np.ndarray | None:
+    """The cell's resampled steps, never-reached at the budget under `--na budget`."""
+    if cell.boot is None:
+        return None
+    return np.where(np.isinf(cell.boot), budget_k, cell.boot) if na == "budget" else cell.boot
+
+
+def _ratio_interval(ref: np.ndarray, mine: np.ndarray, confidence: float) -> Interval:
+    """Interval of resampled ratios; k/n counts the resamples where both sides reach the threshold."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratios = ref / mine  # never/x = inf, x/never = 0, never/never = undefined (NaN, dropped)
+    return percentile_interval(ratios, confidence, int((np.isfinite(ref) & np.isfinite(mine)).sum()))
+
+
 def speedup_table(
-    thr: Table, reference: str, na: str = "exclude", budget_k: dict[str, float] | None = None
+    thr: Table,
+    reference: str,
+    na: str = "exclude",
+    budget_k: dict[str, float] | None = None,
+    confidence: float = 0.95,
 ) -> Table:
     """Per-task speedups of every method over `reference`; mean-of-ratios, ratio-of-means and max rows."""
+    names = thr.names
     if na not in NA_MODES:
         raise UserError(f"--na must be one of {', '.join(NA_MODES)}, got {na!r}")
     if reference not in thr.methods:
         raise UserError(
-            f"reference method {reference!r} is not in the table (methods: {', '.join(thr.methods)})"
+            f"reference method {names(reference)!r} is not in the table (methods: "
+            f"{', '.join(names(m) for m in thr.methods)})"
         )
     if na == "budget" and not budget_k:
         raise UserError("--na budget needs a budget (--budget STEPS)")
     methods = [m for m in thr.methods if m != reference]
     cells: dict[tuple[str, str], Cell] = {}
     used: dict[str, list[tuple[str, float, float]]] = {m: [] for m in methods}
+    boots: dict[str, list[tuple[np.ndarray, np.ndarray] | None]] = {m: [] for m in methods}
     for task in thr.tasks:
         budget = (budget_k or {}).get(task, np.nan)
-        ref, ref_at_budget = _steps(thr.cell(task, reference), na, budget)
+        ref_cell = thr.cell(task, reference)
+        ref, ref_at_budget = _steps(ref_cell, na, budget)
         for m in methods:
-            mine, mine_at_budget = _steps(thr.cell(task, m), na, budget)
+            cell = thr.cell(task, m)
+            mine, mine_at_budget = _steps(cell, na, budget)
             if ref is None or mine is None:
-                cells[(task, m)] = Cell(status="na" if thr.cell(task, m).status != "missing" else "missing")
+                cells[(task, m)] = Cell(status="na" if cell.status != "missing" else "missing")
                 continue
             note = "at budget" if ref_at_budget or mine_at_budget else ""
-            cells[(task, m)] = Cell(value=ref / mine, note=note)
+            pair = _boot(ref_cell, na, budget), _boot(cell, na, budget)
+            ci = None
+            if pair[0] is not None and pair[1] is not None and len(pair[0]) == len(pair[1]):
+                ci = _ratio_interval(pair[0], pair[1], confidence)
+                boots[m].append(pair)
+            else:
+                boots[m].append(None)
+            cells[(task, m)] = Cell(value=ref / mine, note=note, ci=ci)
             used[m].append((task, ref, mine))
     mean_row, ratio_row, max_row = {}, {}, {}
     for m in methods:
@@ -59,8 +93,16 @@ def speedup_table(
         tasks, ref, mine = zip(*used[m], strict=True)
         ratios = np.asarray(ref) / np.asarray(mine)
         n = f"{len(tasks)}/{len(thr.tasks)}"
-        mean_row[m] = Cell(value=float(ratios.mean()), note=n)
-        ratio_row[m] = Cell(value=float(np.mean(ref) / np.mean(mine)), note=n)
+        mean_ci = ratio_ci = None
+        if all(b is not None for b in boots[m]):
+            ref_b = np.stack([b[0] for b in boots[m]])  # [tasks, reps]
+            mine_b = np.stack([b[1] for b in boots[m]])
+            hits = int((np.isfinite(ref_b) & np.isfinite(mine_b)).all(axis=0).sum())
+            with np.errstate(divide="ignore", invalid="ignore"):
+                mean_ci = percentile_interval((ref_b / mine_b).mean(axis=0), confidence, hits)
+                ratio_ci = percentile_interval(ref_b.mean(axis=0) / mine_b.mean(axis=0), confidence, hits)
+        mean_row[m] = Cell(value=float(ratios.mean()), note=n, ci=mean_ci)
+        ratio_row[m] = Cell(value=float(np.mean(ref) / np.mean(mine)), note=n, ci=ratio_ci)
         max_row[m] = Cell(value=float(ratios.max()), note=tasks[int(ratios.argmax())])
     na_text = (
         "N/A excluded: a task where either method never reaches the threshold is left out of that "
@@ -70,9 +112,24 @@ def speedup_table(
         "(" + ", ".join(sorted({f"{b:g}k" for b in (budget_k or {}).values()})) + ")"
     )
     percent = thr.key.split("_")[-1]
+    ref_name = names(reference)
+    footer = [
+        f"{na_text}; (n/N) = tasks counted.",
+        f"Mean of ratios = mean over tasks of {ref_name}'s steps / the method's steps; Ratio of mean steps = "
+        f"mean of {ref_name}'s steps / mean of the method's steps over the same tasks; Max ratio names its "
+        "task.",
+    ]
+    if any(c.ci is not None for c in cells.values()):
+        footer.append(
+            f"[low, high] = {confidence:.0%} percentile-bootstrap interval of the same ratio over the paired "
+            "resamples of the two methods' seeds (those of the threshold table); a resample that never "
+            "reaches the threshold counts as never (ratio 0 or N/A = unbounded)"
+            + (" or at the budget" if na == "budget" else "")
+            + "; '; k/n' = only k of n resamples have both methods reaching it."
+        )
     return Table(
         key=f"speedup_{percent}",
-        title=f"Speedup over {reference} to reach {percent}% (= {reference}'s steps / the method's steps)",
+        title=f"Speedup over {ref_name} to reach {percent}% (= {ref_name}'s steps / the method's steps)",
         tasks=list(thr.tasks),
         methods=methods,
         cells=cells,
@@ -80,9 +137,6 @@ def speedup_table(
         unit="x",
         better=None,
         decimals=2,
-        footer=[
-            f"{na_text}; (n/N) = tasks counted.",
-            f"Mean of ratios = mean over tasks of steps_{reference} / steps_method; Ratio of mean steps = "
-            f"mean(steps_{reference}) / mean(steps_method) over the same tasks; Max ratio names its task.",
-        ],
+        footer=footer,
+        names=names,
     )

@@ -10,7 +10,10 @@ return" as "Mean +- Std" but prints one number per cell. Here:
   (`hit="mean-curve"`, default, one number as printed in the paper) or of each seed's curve, reported as
   mean +- std over the seeds that reach it (`hit="per-seed"`, the caption's "Mean +- Std");
 - curves are aligned on a common grid (`align.py`) and smoothed with a trailing moving average of
-  `smooth` grid points (1 = none) before both the maximum and the hitting step are read.
+  `smooth` grid points (1 = none) before both the maximum and the hitting step are read;
+- uncertainty: a percentile bootstrap over seeds (`bootstrap_hits`): the seeds of each method are resampled
+  with replacement, the same statistic is read off each resample with tau_X held at its point estimate, and
+  a resample that never reaches tau_X counts as never (+inf), so an interval bound can be "never".
 
 The final return of a seed (Table performance-comparison) is the mean of its logged returns in the last
 `final_window` fraction of its own steps (0 = the last logged point).
@@ -18,6 +21,7 @@ The final return of a seed (Table performance-comparison) is the mean of its log
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,11 +29,25 @@ import pandas as pd
 
 from md_bench.analysis.align import Aligned
 from md_bench.analysis.curves import seed_key
+from md_bench.analysis.labels import NAMES, Names
 from md_bench.errors import UserError
 
-__all__ = ["MODES", "ThresholdSpec", "final_returns", "first_hit", "hitting_steps", "reference_max"]
+__all__ = [
+    "MODES",
+    "Interval",
+    "ThresholdSpec",
+    "bootstrap_hits",
+    "final_returns",
+    "first_hit",
+    "hitting_steps",
+    "percentile_interval",
+    "reference_max",
+    "resampled_means",
+]
 
 MODES: tuple[str, ...] = ("mean-curve", "per-seed")
+# Elements of one bootstrap chunk (resamples x seeds x grid points): 2M float64 = 16 MB, whatever the input.
+_CHUNK = 2**21
 
 
 @dataclass(frozen=True)
@@ -41,6 +59,9 @@ class ThresholdSpec:
     hit: str = "mean-curve"
     smooth: int = 1
     grid_step: float | None = None
+    reps: int = 0  # bootstrap resamples for the intervals (0 = none)
+    seed: int = 0
+    confidence: float = 0.95
 
     def __post_init__(self) -> None:
         for name in ("ref_max", "hit"):
@@ -50,8 +71,10 @@ class ThresholdSpec:
             raise UserError(f"--smooth must be >= 1 grid points (1 = no smoothing), got {self.smooth}")
         if self.grid_step is not None and not self.grid_step > 0:
             raise UserError(f"--grid-step must be > 0 env steps, got {self.grid_step}")
+        if self.reps < 0:
+            raise UserError(f"--reps must be >= 0 (0 = no intervals), got {self.reps}")
 
-    def describe(self) -> str:
+    def describe(self, names: Names = NAMES) -> str:
         """One line stating every choice."""
         maximum = (
             "the maximum of its seed-mean curve"
@@ -67,9 +90,46 @@ class ThresholdSpec:
         grid = f"{self.grid_step:g} env steps" if self.grid_step else "the median logged spacing of the task"
         smooth = f"trailing mean over {self.smooth} grid points" if self.smooth > 1 else "none"
         return (
-            f"Threshold X% = X/100 x {self.reference}'s maximum return per task, {maximum}; "
+            f"Threshold X% = X/100 x {names(self.reference)}'s maximum return per task, {maximum}; "
             f"hitting step = {hit}; seeds interpolated onto a grid spaced by {grid}; smoothing: {smooth}."
         )
+
+    def describe_intervals(self) -> str:
+        """One line on the bootstrap intervals printed in brackets."""
+        if not self.reps:
+            return "No intervals (--reps 0)."
+        return (
+            f"[low, high] = {self.confidence:.0%} percentile-bootstrap interval over seeds ({self.reps} "
+            f"resamples of each method's seeds, seed {self.seed}; the threshold is held at its point "
+            "estimate); N/A in an interval = those resamples never reach the threshold; '; k/n' = only k of "
+            "n resamples reach it; no interval for a single seed."
+        )
+
+
+@dataclass(frozen=True)
+class Interval:
+    """A bootstrap interval and how many of the resamples had a finite value (reached the threshold)."""
+
+    low: float
+    high: float
+    hits: int
+    reps: int
+
+
+def percentile_interval(samples: np.ndarray, confidence: float, hits: int | None = None) -> Interval:
+    """Percentile interval of bootstrap samples; +inf (never reached) sorts last, NaN (undefined) is dropped.
+
+    The bounds are resampled values themselves (the lower and upper order statistics), so no arithmetic
+    ever touches an infinite sample.
+    """
+    s = np.sort(samples[~np.isnan(samples)])
+    finite = int(np.isfinite(samples).sum()) if hits is None else hits
+    if s.size == 0:
+        return Interval(float("nan"), float("nan"), finite, samples.size)
+    alpha = (1.0 - confidence) / 2.0
+    lo = s[int(np.floor(alpha * (s.size - 1)))]
+    hi = s[int(np.ceil((1.0 - alpha) * (s.size - 1)))]
+    return Interval(float(lo), float(hi), finite, samples.size)
 
 
 def first_hit(grid: np.ndarray, curve: np.ndarray, level: float) -> float:
@@ -93,6 +153,50 @@ def hitting_steps(run: Aligned, level: float, how: str) -> np.ndarray:
     if how == "mean-curve":
         return np.array([first_hit(run.grid, run.mean_curve(), level)])
     return np.array([first_hit(run.grid, row, level) for row in run.values])
+
+
+def resampled_means(values: np.ndarray, idx: np.ndarray) -> Iterator[tuple[int, np.ndarray]]:
+    """Seed means of the resamples `idx` [R, S] of `values` [S, G]: (first resample, means [chunk, G]).
+
+    Chunks hold at most `_CHUNK` elements (resamples x seeds x grid points), so memory stays bounded
+    whatever the number of resamples, seeds or grid points.
+    """
+    chunk = max(1, _CHUNK // max(1, values.size))
+    for start in range(0, len(idx), chunk):
+        yield start, values[idx[start : start + chunk]].mean(axis=1)
+
+
+def bootstrap_hits(
+    run: Aligned, levels: Sequence[float], how: str, reps: int, rng: np.random.Generator
+) -> np.ndarray:
+    """The hitting-step statistic of `reps` resamples of the seeds, [len(levels), reps]; +inf = never.
+
+    `mean-curve`: the first grid step where the resample's seed-mean curve reaches the level, over the grid
+    points every seed covers (as the point estimate). `per-seed`: the mean hitting step over the resampled
+    seeds that reach it.
+    """
+    n = len(run.seeds)
+    idx = rng.integers(0, n, size=(reps, n))
+    out = np.full((len(levels), reps), np.inf)
+    if how == "per-seed":
+        per_seed = np.array([[first_hit(run.grid, row, lv) for row in run.values] for lv in levels])
+        for i in range(len(levels)):
+            drawn = per_seed[i][idx]  # [reps, n]
+            count = (~np.isnan(drawn)).sum(axis=1)
+            total = np.nansum(drawn, axis=1)
+            out[i] = np.where(count > 0, total / np.maximum(count, 1), np.inf)
+        return out
+    ok = run.common()
+    grid, values = run.grid[ok], run.values[:, ok]
+    if grid.size == 0:
+        return out
+    for start, means in resampled_means(values, idx):
+        for i, level in enumerate(levels):
+            above = means >= level
+            out[i, start : start + len(means)] = np.where(
+                above.any(axis=1), grid[above.argmax(axis=1)], np.inf
+            )
+    return out
 
 
 def final_returns(group: pd.DataFrame, window: float) -> pd.Series:

@@ -14,18 +14,28 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import pandas as pd
 
-from md_bench.analysis.align import align_task
-from md_bench.analysis.labels import order_methods, order_tasks
-from md_bench.analysis.stats import ThresholdSpec, final_returns, hitting_steps, reference_max
+from md_bench.analysis.align import align_task, describe_grids
+from md_bench.analysis.labels import NAMES, Names, order_methods, order_tasks
+from md_bench.analysis.stats import (
+    Interval,
+    ThresholdSpec,
+    bootstrap_hits,
+    final_returns,
+    hitting_steps,
+    percentile_interval,
+    reference_max,
+)
 from md_bench.errors import UserError
 
 __all__ = [
     "Cell",
     "Table",
     "mark_table",
+    "merge_tables",
     "performance_table",
     "rank_markers",
     "reference_maxima",
+    "rename_methods",
     "seed_count_note",
     "threshold_tables",
 ]
@@ -35,13 +45,19 @@ NAN = float("nan")
 
 @dataclass(frozen=True)
 class Cell:
-    """One table entry. `status` is `ok`, `na` (threshold never reached) or `missing` (no data)."""
+    """One table entry. `status` is `ok`, `na` (threshold never reached) or `missing` (no data).
+
+    `ci` is a bootstrap interval; `boot` keeps its resampled values (thousands of env steps, +inf = never)
+    so the speedup tables can form intervals of ratios from the same resamples.
+    """
 
     value: float = NAN
     std: float | None = None
     marker: str = "none"
     note: str = ""
     status: str = "ok"
+    ci: Interval | None = None
+    boot: np.ndarray | None = field(default=None, compare=False, repr=False)
 
     @property
     def ok(self) -> bool:
@@ -50,6 +66,8 @@ class Cell:
 
 
 MISSING = Cell(status="missing")
+# Average rows that merge_tables recomputes over the merged columns instead of keeping.
+_AVERAGE_ROWS: tuple[str, ...] = ("AVG. Score", "AVG. recomputed")
 
 
 @dataclass
@@ -66,6 +84,7 @@ class Table:
     better: str | None = "higher"
     decimals: int = 1
     footer: list[str] = field(default_factory=list)
+    names: Names = NAMES
 
     def cell(self, task: str, method: str) -> Cell:
         """The cell, or a `missing` cell where the source has no data."""
@@ -87,6 +106,21 @@ def rank_markers(values: dict[str, float], better: str, decimals: int) -> dict[s
     return out
 
 
+def rename_methods(table: Table, mapping: dict[str, str], names: Names = NAMES) -> Table:
+    """The same table with method ids renamed (`--label N:OLD=NEW` on `paper`) and display names set."""
+
+    def new(m: str) -> str:
+        return mapping.get(m, m)
+
+    return replace(
+        table,
+        methods=[new(m) for m in table.methods],
+        cells={(t, new(m)): c for (t, m), c in table.cells.items()},
+        summary=[(label, {new(m): c for m, c in row.items()}) for label, row in table.summary],
+        names=names,
+    )
+
+
 def mark_table(table: Table) -> Table:
     """A copy of `table` whose marks follow from its numbers (every row and summary row)."""
     if table.better is None:
@@ -104,19 +138,17 @@ def mark_table(table: Table) -> Table:
     return replace(table, cells=cells, summary=summary)
 
 
-def seed_count_note(curves: pd.DataFrame) -> str:
-    """One line with the seeds per task of each method, naming the tasks where the count differs."""
+def seed_count_note(curves: pd.DataFrame, names: Names = NAMES) -> str:
+    """One line with the seeds of each (method, task): the usual count, and the tasks where it differs."""
     parts = []
     counts = curves.groupby(["algo", "task"])["seed"].nunique()
     for algo in order_methods(list(curves["algo"].unique())):
         per_task = counts.loc[algo]
-        lo, hi = int(per_task.min()), int(per_task.max())
-        if lo == hi:
-            parts.append(f"{algo} {lo}")
-        else:
-            fewer = ", ".join(f"{t} {int(n)}" for t, n in per_task.items() if n < hi)
-            parts.append(f"{algo} {lo}-{hi} (fewer on {fewer})")
-    return "Seeds per task: " + "; ".join(parts) + "."
+        usual = int(per_task.mode().max())
+        other = ", ".join(f"{t} {int(n)}" for t, n in per_task.items() if n != usual)
+        text = f"{names(algo)} {usual} on {int((per_task == usual).sum())} of {len(per_task)} tasks"
+        parts.append(text + (f" ({other})" if other else ""))
+    return "Seeds per (method, task): " + "; ".join(parts) + "."
 
 
 def _average_row(table: Table) -> tuple[dict[str, Cell], str]:
@@ -132,7 +164,9 @@ def _average_row(table: Table) -> tuple[dict[str, Cell], str]:
     return row, note
 
 
-def performance_table(curves: pd.DataFrame, final_window: float = 0.1, ddof: int = 0) -> Table:
+def performance_table(
+    curves: pd.DataFrame, final_window: float = 0.1, ddof: int = 0, names: Names = NAMES
+) -> Table:
     """Final return mean +- std over seeds per task and method, and the average row (Table performance)."""
     tasks, methods = order_tasks(curves["task"].unique()), order_methods(curves["algo"].unique())
     cells = {}
@@ -148,6 +182,7 @@ def performance_table(curves: pd.DataFrame, final_window: float = 0.1, ddof: int
         tasks=tasks,
         methods=methods,
         cells=cells,
+        names=names,
     )
     row, note = _average_row(table)
     table.summary.append(("AVG. Score", row))
@@ -159,62 +194,87 @@ def performance_table(curves: pd.DataFrame, final_window: float = 0.1, ddof: int
     table.footer += [
         f"Final return of a seed = {window}; std over seeds with ddof={ddof}.",
         note,
-        seed_count_note(curves),
+        seed_count_note(curves, names),
     ]
     return mark_table(table)
 
 
-def _threshold_cell(hits: np.ndarray, how: str) -> Cell:
+def _threshold_cell(hits: np.ndarray, how: str, boot: np.ndarray | None, confidence: float) -> Cell:
     reached = hits[~np.isnan(hits)] / 1000.0
+    extra: dict = {}
+    if boot is not None:
+        extra["boot"] = boot / 1000.0
+        if hits.size > 1 or how == "mean-curve":
+            extra["ci"] = percentile_interval(extra["boot"], confidence)
     if reached.size == 0:
-        return Cell(status="na")
+        return Cell(status="na", **extra)
     if how == "mean-curve":
-        return Cell(value=float(reached[0]))
+        return Cell(value=float(reached[0]), **extra)
     note = f"{reached.size}/{hits.size}" if reached.size < hits.size else ""
-    return Cell(value=float(reached.mean()), std=float(reached.std()), note=note)
+    return Cell(value=float(reached.mean()), std=float(reached.std()), note=note, **extra)
 
 
 def threshold_tables(
-    curves: pd.DataFrame, spec: ThresholdSpec, percents: tuple[float, ...] = (90, 85, 80, 75)
+    curves: pd.DataFrame,
+    spec: ThresholdSpec,
+    percents: tuple[float, ...] = (90, 85, 80, 75),
+    names: Names = NAMES,
 ) -> tuple[list[Table], dict[str, float]]:
-    """Env steps (k) to reach X% of the reference's maximum per task (Tables threshold-90..75), and M_task."""
+    """Env steps (k) to reach X% of the reference's maximum per task (Tables threshold-90..75), and M_task.
+
+    With `spec.reps` > 0 every cell also gets a bootstrap interval over its method's seeds (one set of
+    resamples per method and task, shared by all thresholds), drawn in a fixed order from `spec.seed`.
+    """
     if spec.reference not in set(curves["algo"]):
         raise UserError(
             f"reference method {spec.reference!r} is not in the source (methods: "
             f"{', '.join(order_methods(curves['algo'].unique()))}); choose one with --reference"
         )
     tasks, methods = order_tasks(curves["task"].unique()), order_methods(curves["algo"].unique())
+    rng = np.random.default_rng(spec.seed)
     ref_max: dict[str, float] = {}
     cells: dict[float, dict[tuple[str, str], Cell]] = {p: {} for p in percents}
+    grids = {}
     no_ref = []
     for task in tasks:
         aligned = align_task(curves[curves["task"] == task], spec.grid_step, spec.smooth)
+        grids[task] = next(iter(aligned.values())).grid
         if spec.reference not in aligned:
             no_ref.append(task)
             continue
         ref_max[task] = reference_max(aligned[spec.reference], spec.ref_max)
-        for p in percents:
-            for algo, run in aligned.items():
-                hits = hitting_steps(run, p / 100.0 * ref_max[task], spec.hit)
-                cells[p][(task, algo)] = _threshold_cell(hits, spec.hit)
+        levels = [p / 100.0 * ref_max[task] for p in percents]
+        for algo in order_methods(list(aligned)):
+            run = aligned[algo]
+            boots = bootstrap_hits(run, levels, spec.hit, spec.reps, rng) if spec.reps else None
+            for i, (p, level) in enumerate(zip(percents, levels, strict=True)):
+                cells[p][(task, algo)] = _threshold_cell(
+                    hitting_steps(run, level, spec.hit),
+                    spec.hit,
+                    None if boots is None else boots[i],
+                    spec.confidence,
+                )
     footer = [
-        spec.describe(),
+        spec.describe(names),
+        describe_grids(grids),
         "N/A = the threshold is never reached within the logged steps.",
-        seed_count_note(curves),
+        spec.describe_intervals(),
+        seed_count_note(curves, names),
     ]
     if no_ref:
-        footer.append(f"No {spec.reference} runs (no threshold) on: {', '.join(no_ref)}.")
+        footer.append(f"No {names(spec.reference)} runs (no threshold) on: {', '.join(no_ref)}.")
     tables = [
         mark_table(
             Table(
                 key=f"threshold_{p:g}",
-                title=f"Env steps (k) to reach {p:g}% of {spec.reference}'s maximum return",
+                title=f"Env steps (k) to reach {p:g}% of {names(spec.reference)}'s maximum return",
                 tasks=tasks,
                 methods=methods,
                 cells=cells[p],
                 unit="k",
                 better="lower",
                 footer=list(footer),
+                names=names,
             )
         )
         for p in percents
@@ -230,3 +290,42 @@ def reference_maxima(curves: pd.DataFrame, spec: ThresholdSpec) -> dict[str, flo
         if spec.reference in aligned:
             out[str(task)] = reference_max(aligned[spec.reference], spec.ref_max)
     return out
+
+
+def merge_tables(parts: list[Table], footer: list[str]) -> Table:
+    """The columns of several tables side by side (the paper's tables beside tables from curves).
+
+    Marks are recomputed over all columns. Summary rows of the parts are kept for the methods that have
+    them, except average rows, which are recomputed over every method on the tasks they all have, so the
+    averages of different sources compare like with like.
+    """
+    first = parts[0]
+    seen: dict[str, int] = {}
+    for i, part in enumerate(parts):
+        for m in part.methods:
+            if m in seen:
+                raise UserError(f"method {m!r} is in two sources; rename one with --label N:{m}=NEW")
+            seen[m] = i
+    merged = Table(
+        key=first.key,
+        title=first.title,
+        tasks=order_tasks([t for part in parts for t in part.tasks]),
+        methods=order_methods(list(seen)),
+        cells={k: c for part in parts for k, c in part.cells.items()},
+        unit=first.unit,
+        better=first.better,
+        decimals=first.decimals,
+        footer=list(footer),
+        names=first.names,
+    )
+    rows: dict[str, dict[str, Cell]] = {}
+    for part in parts:
+        for label, row in part.summary:
+            if label not in _AVERAGE_ROWS:
+                rows.setdefault(label, {}).update(row)
+    merged.summary = list(rows.items())
+    if first.key == "performance":
+        row, note = _average_row(merged)
+        merged.summary.append(("AVG. Score", row))
+        merged.footer.append(note)
+    return mark_table(merged)

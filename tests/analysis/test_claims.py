@@ -60,7 +60,7 @@ def test_a_number_only_in_the_printed_row_is_reported_as_such():
     checks = check_claims(perf, thr, printed_avg={"md_h15": 831.1, "dreamerv3": 780.3})
     text = "\n".join(next(c for c in checks if c.claimed == 831.1).lines())
     assert (
-        "NOT REPRODUCED by any formula from the per-task numbers; it equals the printed AVG. Score of md_h15"
-        in text
+        "NOT REPRODUCED by a mean or median over all tasks of the per-task numbers; it equals the printed "
+        "AVG. Score of md_h15" in text
     )
     assert "mean of md_h15's final returns over the 3 tasks (the table's rows): 800.0" in text

@@ -66,9 +66,12 @@ def test_tables_from_a_results_tree(tree, tmp_path, capsys, fmt, suffix):
     assert "partial runs excluded (pass --include-partial to include them)" in printed
     assert "| Walker Walk | **100.0 ± 1.0** | **100.0 ± 1.0** |" in printed  # 99 and 101; a tie: both bold
     # Thresholds from the seed-mean curves (mean = the noiseless line): M = 100; 90 -> 90k vs 45k -> grid 50k.
-    assert "| Walker Walk | <u>90.0k</u> | **50.0k** |" in printed
-    assert "| **Ratio of mean steps** | 1.80x (2/2) |" in printed
-    assert "Threshold X% = X/100 x dreamerv3's maximum return per task" in printed
+    # Resampling the two seeds (offsets -1 and +1): the mean curve of {0, 0} sits 1 below the line and
+    # reaches 90 one grid point later (100k; 50k for md_h15 stays), of {1, 1} 1 above (90k, 50k).
+    assert "| Walker Walk | <u>90.0k [90.0k, 100.0k]</u> | **50.0k [50.0k, 50.0k]** |" in printed
+    assert "| **Ratio of mean steps** | 1.80x (2/2) [1.80x, 2.00x] |" in printed
+    assert "Threshold X% = X/100 x Dreamer V3's maximum return per task" in printed
+    assert "Seeds per (method, task): Dreamer V3 2 on 2 of 2 tasks; Mind Dreamer 15 Horizon 2 on 2 of 2 tasks" in printed
 
 
 def test_tables_csv_numbers_and_include_partial(tree, tmp_path):
@@ -122,7 +125,7 @@ def test_tables_user_errors(tmp_path, tree):
         run_cli(["tables", str(tmp_path / "missing"), "--out", str(tmp_path / "o")])
     with pytest.raises(UserError, match="threshold tables for 90, 85, 80, 75% only, not 70"):
         run_cli(["tables", "paper", "--thresholds", "70", "--out", str(tmp_path / "o")])
-    with pytest.raises(UserError, match="reference method 'nope' is not in the source"):
+    with pytest.raises(UserError, match="--reference 'nope' is not a method of the sources"):
         run_cli(["tables", str(tree), "--reference", "nope", "--out", str(tmp_path / "o")])
 
 
@@ -139,7 +142,7 @@ def test_plots_write_png_and_pdf(tree, tmp_path, capsys):
     poi = pd.read_csv(out / "improvement.csv")
     assert list(poi[["x", "y"]].itertuples(index=False, name=None)) == [("md_h15", "dreamerv3")]
     printed = capsys.readouterr().out
-    assert "| dreamerv3 |" in printed and "md_h15 > dreamerv3" in printed
+    assert "| Dreamer V3 |" in printed and "Mind Dreamer 15 Horizon > Dreamer V3" in printed
     assert not list(out.glob(".*.tmp"))
 
 

@@ -79,8 +79,13 @@ def test_eval_csv_missing_column_non_numeric_and_duplicated_steps(tmp_path, make
 def test_training_episodes_ending_on_the_same_step_are_averaged(tmp_path, make_run):
     run = make_run(tmp_path, "a", "t", 0, [0, 10], [1, 2])
     (run / "scores.csv").write_text("step,return,length\n10,1.0,5\n10,3.0,5\n20,5.0,5\n")
-    src = load_curves(str(tmp_path), curve="scores")
+    src = load_curves(str(tmp_path), curve="train", bin_steps=0)
     assert src.curves["return"].tolist() == [2.0, 5.0]
+    # Binned into 10-step windows (0, 10] and (10, 20]: the same two points.
+    assert load_curves(str(tmp_path), curve="train", bin_steps=10).curves["return"].tolist() == [2.0, 5.0]
+    assert "scores.csv (training episodes, sampled policy) of each run (--curve train)" in load_curves(
+        str(tmp_path), curve="train"
+    ).curve_text
 
 
 def test_run_json_problems(tmp_path, make_run):
@@ -136,7 +141,7 @@ def test_csv_partial_seed_is_excluded_unless_asked(tmp_path):
     path.write_text("\n".join(rows) + "\n")
     src = load_curves(str(path))
     assert set(src.curves["seed"]) == {"0", "1"}
-    assert any("partial seeds excluded" in n and "a/t/seed 2 (ends at 10)" in n for n in src.notes)
+    assert any("excluded" in n and "a/t/seed 2 (ends at 10)" in n for n in src.notes)
     assert set(load_curves(str(path), include_partial=True).curves["seed"]) == {"0", "1", "2"}
 
 
@@ -165,8 +170,13 @@ def test_scores_json_errors(tmp_path):
     with pytest.raises(UserError, match="record 0: duplicated step 1"):
         read_scores_json(path)
     path.write_text(json.dumps([{"task": "t", "method": "m", "seed": 0, "xs": [1], "ys": ["a"]}]))
-    with pytest.raises(UserError, match="record 0: point 0: column 'return' must be a finite number"):
+    with pytest.raises(UserError) as e:
         read_scores_json(path)
+    assert one_line(e) == f'{path}: record 0: ys[0] must be a finite number, got "a"'
+    path.write_text(json.dumps([{"task": "t", "method": "m", "seed": 0, "xs": [1, 2], "ys": [1.0, None]}]))
+    with pytest.raises(UserError) as e:
+        read_scores_json(path)
+    assert one_line(e) == f"{path}: record 0: ys[1] must be a finite number, got null"
     path.write_text("[{")
     with pytest.raises(UserError, match="not a readable JSON scores file"):
         read_scores_json(path)

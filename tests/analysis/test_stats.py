@@ -148,4 +148,4 @@ def test_task_without_reference_runs_is_reported_not_guessed(make_tidy):
     (t90,), ref_max = threshold_tables(curves, ThresholdSpec(), (90,))
     assert list(ref_max) == ["a"]
     assert t90.cell("b", "md_h15").status == "missing"
-    assert "No dreamerv3 runs (no threshold) on: b." in t90.footer
+    assert "No Dreamer V3 runs (no threshold) on: b." in t90.footer

@@ -55,7 +55,7 @@ def test_performance_table_mean_std_average_row_and_marks(make_tidy):
     assert label == "AVG. Score"
     assert avg["a"].value == 32.5 and avg["b"].value == 35.0  # (15 + 50) / 2 and (30 + 40) / 2
     assert avg["b"].marker == "bold"
-    assert any("Seeds per task: a 1-2 (fewer on t2 1); b 1" in line for line in t.footer)
+    assert "Seeds per (method, task): a 2 on 1 of 2 tasks (t2 1); b 1 on 2 of 2 tasks." in t.footer
     t1 = performance_table(curves, final_window=0.0, ddof=1)
     assert t1.cell("t1", "a").std == pytest.approx(7.0710678)
     assert t1.cell("t1", "b").std is None and t1.cell("t1", "b").note == "1 seed"
@@ -135,7 +135,7 @@ def test_render_marks_na_and_summary_in_each_format():
     tex = to_latex(t)
     assert r"T1 & \underline{100.0k} & \textbf{50.0k} \\" in tex
     assert r"\textbf{10.0k $\pm$ 2.0k} & N/A \\" in tex
-    assert r"\shortstack" not in tex and r"\textbf{Dreamer V3} & \textbf{md}" in tex
+    assert r"\shortstack" not in tex and r"\textbf{Dreamer V3} & \textbf{Mind Dreamer}" in tex
     assert to_csv(t).splitlines() == [
         "task,method,mean,std,marker,note",
         "t1,dreamerv3,100.0,,underline,",
