@@ -98,8 +98,9 @@ def _common(p: argparse.ArgumentParser, default_out: str, no_reps: str) -> None:
     )
     from_curves.add_argument(
         "--reference",
-        default="dreamerv3",
-        help="method whose maximum defines thresholds and normalised scores (default dreamerv3)",
+        default=None,
+        help="method (id or --label name) whose maximum defines thresholds and normalised scores "
+        "(default dreamerv3; beside paper, a curve SOURCE's dreamerv3 renamed with --label N:dreamerv3=NEW)",
     )
     from_curves.add_argument(
         "--ref-max",

@@ -80,11 +80,26 @@ def _sources(args: argparse.Namespace) -> SourceSet:
 
 
 def _reference(args: argparse.Namespace, src: SourceSet) -> str:
-    """--reference as a method id; the default follows a `--label N:dreamerv3=NEW` if only one exists."""
-    renamed = [lab.new for lab in args.label or [] if lab.source is not None and lab.old == args.reference]
-    if args.reference not in src.origin and len(renamed) == 1:
+    """--reference as a method id.
+
+    By default dreamerv3, preferring one with curves: beside `paper`, a `--label N:dreamerv3=NEW` of a curve
+    SOURCE (the published DreamerV3, say) is the reference.
+    """
+    if args.reference is not None:
+        return resolve_method(args.reference, src.methods(), src.names)
+    with_curves = set() if src.curves is None else set(src.curves["algo"])
+    renamed = [lab.new for lab in args.label or [] if lab.source is not None and lab.old == "dreamerv3"]
+    if "dreamerv3" not in with_curves and len([r for r in renamed if r in with_curves]) == 1:
+        return next(r for r in renamed if r in with_curves)
+    if "dreamerv3" not in src.origin and len(renamed) == 1:
         return renamed[0]
-    return resolve_method(args.reference, src.methods(), src.names)
+    if "dreamerv3" not in src.origin:
+        raise UserError(
+            f"no dreamerv3 among the methods ({', '.join(src.methods())}) to define the thresholds and the "
+            "normalised scores; give --reference METHOD, or add DreamerV3 curves as another SOURCE "
+            "(results/published/dmc_vision-dreamerv3.json.gz)"
+        )
+    return "dreamerv3"
 
 
 def _paper(args: argparse.Namespace, src: SourceSet) -> tuple[PaperTables, list[str]]:
@@ -108,6 +123,8 @@ def _paper(args: argparse.Namespace, src: SourceSet) -> tuple[PaperTables, list[
 def tables_report(args: argparse.Namespace) -> int:
     """`md-bench tables`: performance, threshold and speedup tables (and `--claims`, `--export`)."""
     out = _out_dir(args.out)
+    if args.export and args.export.is_dir():
+        raise UserError(f"{args.export}: --export is a directory; give a file name such as merged.csv")
     src = _sources(args)
     names = src.names
     reference = _reference(args, src)
@@ -131,7 +148,7 @@ def tables_report(args: argparse.Namespace) -> int:
     if src.curves is not None:
         if reference not in set(src.curves["algo"]):
             raise UserError(
-                f"--reference {names(reference)!r} comes from {src.origin[reference]}, which has no learning "
+                f"--reference {reference!r} comes from {src.origin[reference]}, which has no learning "
                 "curves: the thresholds of the curves need its maximum return; choose a method with curves "
                 "(e.g. add results/published/dmc_vision-dreamerv3.json.gz)"
             )
@@ -222,8 +239,6 @@ def _export(path: Path, src: SourceSet) -> Path:
     """--export: the merged tidy curves, as analysed (binned, partial seeds left out, renamed)."""
     if src.curves is None:
         raise UserError("--export writes learning curves, and paper has none; give a curve SOURCE too")
-    if path.is_dir():
-        raise UserError(f"{path}: --export is a directory; give a file name such as merged.csv")
     data = src.curves[list(COLUMNS)]
     return write_atomic(path, data.to_csv(index=False, float_format="%.6g"))
 

@@ -66,6 +66,33 @@ def repo_root() -> Path:
 
 
 @pytest.fixture
+def paper_tex(repo_root: Path) -> str:
+    """The paper's LaTeX source, shipped beside the checkout (skips where it is not)."""
+    path = repo_root.parent / "shared" / "paper" / "mind_dreamer.tex"
+    if not path.is_file():
+        pytest.skip(f"{path} is not here")
+    return path.read_text(encoding="utf-8")
+
+
+def write_scores(path: Path, records: list[dict]) -> Path:
+    """A DreamerV3 scores file (gzipped when the name ends in .gz)."""
+    import gzip
+
+    text = json.dumps(records)
+    if str(path).endswith(".gz"):
+        with gzip.open(path, "wt") as f:
+            f.write(text)
+    else:
+        path.write_text(text)
+    return path
+
+
+@pytest.fixture
+def make_scores():
+    return write_scores
+
+
+@pytest.fixture
 def make_run():
     return write_run
 

@@ -122,7 +122,10 @@ def test_score_matrices_normalise_and_equalise_seed_counts(make_tidy):
     assert tasks == ["t1", "t2"]  # a has no t3
     np.testing.assert_allclose(mats["a"], [[0.5, 0.5], [1.0, 1.0]])  # seed 2 of t1 dropped: 2 runs per task
     np.testing.assert_allclose(mats["b"], [[0.0, 0.2]])
-    assert "a: rliable needs the same number of runs on every task, so the first 2 seeds (by seed number) are used on t1 (3)" in notes
+    assert (
+        "a: rliable needs the same number of runs on every task, so the first 2 seeds (by seed number) "
+        "are used on t1 (3)" in notes
+    )
     assert any("leave out tasks that lack a normaliser or a method: t3" in n for n in notes)
     mats, _, _ = score_matrices(curves, 0.0, minmax={"t1": (0.0, 100.0), "t2": (10.0, 60.0)})
     np.testing.assert_allclose(mats["a"], [[1.0, 0.3], [2.0, 0.8]])

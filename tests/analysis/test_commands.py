@@ -71,7 +71,10 @@ def test_tables_from_a_results_tree(tree, tmp_path, capsys, fmt, suffix):
     assert "| Walker Walk | <u>90.0k [90.0k, 100.0k]</u> | **50.0k [50.0k, 50.0k]** |" in printed
     assert "| **Ratio of mean steps** | 1.80x (2/2) [1.80x, 2.00x] |" in printed
     assert "Threshold X% = X/100 x Dreamer V3's maximum return per task" in printed
-    assert "Seeds per (method, task): Dreamer V3 2 on 2 of 2 tasks; Mind Dreamer 15 Horizon 2 on 2 of 2 tasks" in printed
+    assert (
+        "Seeds per (method, task): Dreamer V3 2 on 2 of 2 tasks; Mind Dreamer 15 Horizon 2 on 2 of 2 tasks"
+        in printed
+    )
 
 
 def test_tables_csv_numbers_and_include_partial(tree, tmp_path):

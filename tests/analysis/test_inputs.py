@@ -83,9 +83,10 @@ def test_training_episodes_ending_on_the_same_step_are_averaged(tmp_path, make_r
     assert src.curves["return"].tolist() == [2.0, 5.0]
     # Binned into 10-step windows (0, 10] and (10, 20]: the same two points.
     assert load_curves(str(tmp_path), curve="train", bin_steps=10).curves["return"].tolist() == [2.0, 5.0]
-    assert "scores.csv (training episodes, sampled policy) of each run (--curve train)" in load_curves(
-        str(tmp_path), curve="train"
-    ).curve_text
+    assert (
+        "scores.csv (training episodes, sampled policy) of each run (--curve train)"
+        in load_curves(str(tmp_path), curve="train").curve_text
+    )
 
 
 def test_run_json_problems(tmp_path, make_run):

@@ -43,14 +43,6 @@ def parse_tex_table(tex: str, label: str) -> dict[str, list[tuple[str, str, str]
     return rows
 
 
-@pytest.fixture
-def paper_tex(repo_root: Path) -> str:
-    path = repo_root.parent / "shared" / "paper" / "mind_dreamer.tex"
-    if not path.is_file():
-        pytest.skip(f"{path} is not here")
-    return path.read_text(encoding="utf-8")
-
-
 def csv_rows(path: Path) -> dict[str, list[tuple[str, str, str]]]:
     df = pd.read_csv(path, dtype=str, keep_default_na=False)
     out = {}
