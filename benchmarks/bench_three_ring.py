@@ -3,6 +3,7 @@
     python benchmarks/bench_three_ring.py                 # steps/s, state and pixels (median of repeats)
     python benchmarks/bench_three_ring.py --make          # the same through md_envs.make (with wrappers)
     python benchmarks/bench_three_ring.py --check         # random policy vs scripted expert: ring reach rates
+    python benchmarks/bench_three_ring.py --check --difficulty easy --episodes 1000   # one level
     python benchmarks/bench_three_ring.py --figure docs/img/three_ring.png
 
 Steps/s are for uniform random actions (drawn per episode in one batch), counting every
@@ -12,13 +13,16 @@ step and the reset at each episode start, so the reset cost is amortised over an
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import statistics
 import time
 
 import numpy as np
 
+from md_envs.suites import THREE_RING_LEVELS
 from md_envs.three_ring import ThreeRingEnv
+from md_envs.three_ring.reach import POLICIES, random_reach
 
 
 def _pin_one_core() -> str:
@@ -58,52 +62,57 @@ def steps_per_second(
     return rates
 
 
-def reach_check(episodes: int, expert_seeds: int) -> None:
-    """Print how often random actions and the expert reach rings 2 and 3, and when.
+def _binomial_ci(hits: int, n: int) -> str:
+    """Wilson 95% interval of a rate, in percent."""
+    z, p = 1.96, hits / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return f"[{100 * max(0.0, centre - half):.1f}, {100 * min(1.0, centre + half):.1f}]%"
 
-    Random actions: uniform on [-1, 1]^2, and a normal with std 1 clipped to the box (closer to an untrained
-    Gaussian actor, with more mass at the bounds); each from uniform start angles and, the worst case,
-    starting right at the ring 1 -> 2 gateway.
+
+def reach_check(episodes: int, expert_seeds: int, levels: list[str]) -> None:
+    """Print, per difficulty level, how often random actions and the expert reach rings 2 and 3, and when.
+
+    Random actions (``md_envs.three_ring.reach``): uniform on [-1, 1]^2, and a normal with std 1 clipped to
+    the box (closer to an untrained Gaussian actor); each from uniform start angles (the calibrated figure)
+    and, the worst case, starting right at the ring 1 -> 2 gateway.
     """
-    env = ThreeRingEnv(obs_type="state")
-    rng = np.random.default_rng(0)
-    policies = {
-        "uniform": lambda n: rng.uniform(-1.0, 1.0, (n, 2)),
-        "clipped normal": lambda n: np.clip(rng.normal(0.0, 1.0, (n, 2)), -1.0, 1.0),
-    }
-    steps = episodes * env.episode_length
-    print(f"random actions: {episodes} episodes ({steps} steps) per row, seeds 0..{episodes - 1}")
-    for name, sample in policies.items():
-        for start in ("uniform start", "start at gateway 1->2"):
-            options = {"angle": env.geometry.gateway_angles[0]} if start.startswith("start at") else None
-            reach, max_radius = np.zeros(3, dtype=np.int64), 0.0
-            for ep in range(episodes):
-                env.reset(seed=ep, options=options)
-                for action in sample(env.episode_length).astype(np.float32):
-                    info = env.step(action)[-1]
-                    max_radius = max(max_radius, float(np.hypot(*info["position"])))
-                reach += info["first_reach"] >= 0
+    for name in levels:
+        level = THREE_RING_LEVELS[name]
+        kwargs = level.env_kwargs()
+        env = ThreeRingEnv(obs_type="state", **kwargs)
+        settings = ", ".join(f"{k}={v}" for k, v in kwargs.items()) or "the defaults"
+        print(f"level {name} ({level.state_id}: {settings})")
+        print(f"  random actions: {episodes} episodes ({episodes * env.episode_length} steps) per row, "
+              f"seeds 0..{episodes - 1}")
+        for policy in POLICIES:
+            for start in ("uniform start", "start at gateway 1->2"):
+                angle = env.geometry.gateway_angles[0] if start.startswith("start at") else None
+                count = random_reach(episodes, 0, policy, angle, **kwargs)
+                print(
+                    f"    {policy:14s} {start:22s}: ring 2 in {count.ring2} ({100 * count.ring2_rate:.1f}% "
+                    f"{_binomial_ci(count.ring2, episodes)}), ring 3 in {count.ring3} "
+                    f"({100 * count.ring3_rate:.1f}% {_binomial_ci(count.ring3, episodes)}); largest radius "
+                    f"{count.max_radius:.3f} m"
+                )
+        expert = np.zeros((expert_seeds, 3), dtype=np.int64)
+        returns = np.zeros(expert_seeds)
+        for seed in range(expert_seeds):
+            env.reset(seed=seed)
+            truncated = False
+            while not truncated:
+                _, reward, _, truncated, info = env.step(env.expert_action())
+                returns[seed] += reward
+            expert[seed] = info["first_reach"]
+        print(f"  expert: {expert_seeds} episodes, seeds 0..{expert_seeds - 1}, "
+              f"mean return {returns.mean():.1f}")
+        for ring in (2, 3):
+            hit = expert[:, ring - 1]
+            ok = hit[hit >= 0]
             print(
-                f"  {name:14s} {start:22s}: reached ring 2 in {reach[1]}, ring 3 in {reach[2]} episodes;"
-                f" largest radius {max_radius:.3f} m (ring 2 begins at {env.geometry.wall_radii[1]} m)"
+                f"    ring {ring}: reached in {len(ok)}/{expert_seeds}; first hitting step "
+                f"median {np.median(ok):.0f}, min {ok.min()}, max {ok.max()}"
             )
-    expert = np.zeros((expert_seeds, 3), dtype=np.int64)
-    returns = np.zeros(expert_seeds)
-    for seed in range(expert_seeds):
-        env.reset(seed=seed)
-        truncated = False
-        while not truncated:
-            _, reward, _, truncated, info = env.step(env.expert_action())
-            returns[seed] += reward
-        expert[seed] = info["first_reach"]
-    print(f"expert: {expert_seeds} episodes, seeds 0..{expert_seeds - 1}, mean return {returns.mean():.1f}")
-    for ring in (2, 3):
-        hit = expert[:, ring - 1]
-        ok = hit[hit >= 0]
-        print(
-            f"  ring {ring}: reached in {len(ok)}/{expert_seeds}; first hitting step "
-            f"median {np.median(ok):.0f}, min {ok.min()}, max {ok.max()}"
-        )
 
 
 def figure(path: str) -> None:
@@ -162,14 +171,21 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5, help="repeats; the median is reported")
     parser.add_argument("--make", action="store_true", help="time md_envs.make('three_ring') instead")
     parser.add_argument("--check", action="store_true", help="random vs expert ring reach rates instead")
-    parser.add_argument("--episodes", type=int, default=200, help="random-action episodes per --check row")
+    parser.add_argument("--episodes", type=int, default=1000, help="random-action episodes per --check row")
+    parser.add_argument("--difficulty", default=",".join(THREE_RING_LEVELS),
+                        help="comma list of levels for --check (default: all, easy,medium,hard)")
     parser.add_argument("--figure", metavar="PATH", help="save the docs figure to PATH instead")
     args = parser.parse_args()
     if args.figure:
         figure(args.figure)
         return
     if args.check:
-        reach_check(episodes=args.episodes, expert_seeds=100)
+        levels = [name.strip() for name in args.difficulty.split(",") if name.strip()]
+        unknown = [name for name in levels if name not in THREE_RING_LEVELS]
+        if unknown or not levels:
+            parser.error(f"--difficulty takes levels from {', '.join(THREE_RING_LEVELS)}, "
+                         f"got {args.difficulty!r}")
+        reach_check(episodes=args.episodes, expert_seeds=100, levels=levels)
         return
     what = "md_envs.make('three_ring')" if args.make else "bare ThreeRingEnv"
     print(f"Three-Ring, {what}, {_pin_one_core()}, {args.repeats} x {args.steps} steps, 500-step episodes")

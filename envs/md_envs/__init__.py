@@ -15,6 +15,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import gymnasium  # noqa: E402
 
+from md_envs.catalog import three_ring_level_ids  # noqa: E402
 from md_envs.errors import MissingExtraError, UnknownEnvError  # noqa: E402
 from md_envs.suites import DMC20, SUITES, TaskSpec, all_tasks, find_task, suite_tasks  # noqa: E402
 
@@ -46,6 +47,7 @@ def _register() -> None:
         "md_envs/SignMatch-v0": ("md_envs.probes:SignMatchEnv", {}),
     }
     ids.update({f"md_envs/dmc-{task}-v0": ("md_envs.dmc:make_dmc", {"task": task}) for task in DMC20})
+    ids.update(three_ring_level_ids())  # md_envs/ThreeRing-Easy-v0, ThreeRingState-Easy-v0, -Medium-v0
     for env_id, (entry_point, kwargs) in ids.items():
         if env_id not in gymnasium.registry:
             gymnasium.register(id=env_id, entry_point=entry_point, kwargs=kwargs, disable_env_checker=True)

@@ -1,4 +1,4 @@
-"""A printable catalogue of the registered tasks and their spaces (what ``md-bench envs`` shows)."""
+"""The Three-Ring difficulty ids to register, and a printable catalogue of the tasks (``md-bench envs``)."""
 
 from __future__ import annotations
 
@@ -6,9 +6,24 @@ from collections.abc import Iterable
 
 import gymnasium as gym
 
-from md_envs.suites import TaskSpec
+from md_envs.suites import THREE_RING_LEVELS, TaskSpec
 
-__all__ = ["describe_space", "describe_tasks"]
+__all__ = ["describe_space", "describe_tasks", "three_ring_level_ids"]
+
+_THREE_RING = "md_envs.three_ring:ThreeRingEnv"
+
+
+def three_ring_level_ids() -> dict[str, tuple[str, dict]]:
+    """``{gym id: (entry point, kwargs)}`` of the Three-Ring difficulty levels beyond the default env.
+
+    ``md_envs`` registers these beside ``md_envs/ThreeRing-v0`` (the level ``hard``, registered there).
+    """
+    ids: dict[str, tuple[str, dict]] = {}
+    for level in THREE_RING_LEVELS.values():
+        if level.kwargs:
+            ids[level.pixels_id] = (_THREE_RING, level.env_kwargs())
+            ids[level.state_id] = (_THREE_RING, {**level.env_kwargs(), "obs_type": "state"})
+    return ids
 
 
 def describe_space(space: gym.Space) -> str:

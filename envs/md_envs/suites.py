@@ -11,7 +11,16 @@ from dataclasses import dataclass
 
 from md_envs.errors import UnknownEnvError
 
-__all__ = ["DMC20", "SUITES", "TaskSpec", "all_tasks", "find_task", "suite_tasks"]
+__all__ = [
+    "DMC20",
+    "SUITES",
+    "THREE_RING_LEVELS",
+    "TaskSpec",
+    "ThreeRingLevel",
+    "all_tasks",
+    "find_task",
+    "suite_tasks",
+]
 
 NAMESPACE = "md_envs"
 
@@ -56,6 +65,53 @@ class TaskSpec:
         return self.obs_types[0]
 
 
+@dataclass(frozen=True)
+class ThreeRingLevel:
+    """A Three-Ring difficulty level: ``ThreeRingEnv`` arguments under a task name and two registered ids.
+
+    Calibrated so that uniformly random actions reach ring 2 in about ``ring2_rate`` of 500-step episodes
+    (docs/three_ring.md, "Difficulty levels", measured by ``benchmarks/bench_three_ring.py --check``).
+    """
+
+    name: str  # easy | medium | hard
+    task: str  # the suite task (three_ring_easy, ...)
+    pixels_id: str  # the Gymnasium id with pixel observations (also takes obs_type="state")
+    state_id: str  # the Gymnasium id with state observations
+    kwargs: tuple[tuple[str, object], ...]  # ThreeRingEnv keyword arguments (empty: the defaults)
+    ring2_rate: float  # measured share of random-action episodes that reach ring 2
+    ring3_rate: float  # ... and ring 3
+
+    def env_kwargs(self) -> dict[str, object]:
+        """The ``ThreeRingEnv`` keyword arguments of this level."""
+        return dict(self.kwargs)
+
+
+#: The difficulty levels of the Three-Ring case study, easiest first; ``hard`` is the default env.
+#: Rates: 5,000 episodes (seeds 0..4999) of uniform random actions from uniform start angles, measured by
+#: ``benchmarks/bench_three_ring.py --check --episodes 5000`` (docs/three_ring.md, "Difficulty levels").
+THREE_RING_LEVELS: dict[str, ThreeRingLevel] = {
+    level.name: level
+    for level in (
+        ThreeRingLevel(
+            "easy", "three_ring_easy", f"{NAMESPACE}/ThreeRing-Easy-v0",
+            f"{NAMESPACE}/ThreeRingState-Easy-v0",
+            (("attractor_stiffness", 1.0), ("gateway_width", 0.48), ("gateway_angles_deg", (22.5, 22.5))),
+            ring2_rate=461 / 5000, ring3_rate=36 / 5000,
+        ),
+        ThreeRingLevel(
+            "medium", "three_ring_medium", f"{NAMESPACE}/ThreeRing-Medium-v0",
+            f"{NAMESPACE}/ThreeRingState-Medium-v0",
+            (("attractor_stiffness", 2.0), ("gateway_angles_deg", (22.5, 22.5))),
+            ring2_rate=95 / 5000, ring3_rate=3 / 5000,
+        ),
+        ThreeRingLevel(
+            "hard", "three_ring", f"{NAMESPACE}/ThreeRing-v0", f"{NAMESPACE}/ThreeRingState-v0", (),
+            ring2_rate=0 / 5000, ring3_rate=0 / 5000,
+        ),
+    )
+}
+
+
 def _dmc_spec(task: str) -> TaskSpec:
     return TaskSpec("dmc20", task, f"{NAMESPACE}/dmc-{task}-v0", ("pixels", "proprio"), 2)
 
@@ -66,6 +122,11 @@ SUITES: dict[str, tuple[TaskSpec, ...]] = {
         TaskSpec("three-ring", "three_ring", f"{NAMESPACE}/ThreeRing-v0", ("pixels", "state"), 1),
         TaskSpec(
             "three-ring", "three_ring_sparse", f"{NAMESPACE}/ThreeRingSparse-v0", ("pixels", "state"), 1
+        ),
+        *(
+            TaskSpec("three-ring", level.task, level.pixels_id, ("pixels", "state"), 1)
+            for level in THREE_RING_LEVELS.values()
+            if level.kwargs
         ),
     ),
     # Probe tasks with known optimal returns, for learning tests (see md_envs.probes).

@@ -291,3 +291,136 @@ def test_throughput(obs_type, floor):
         for action in actions:
             env.step(action)
     assert 20 * env.episode_length / (time.perf_counter() - start) > floor
+
+
+# --- difficulty levels -------------------------------------------------------------------------------------
+
+
+def _level_env(name: str) -> ThreeRingEnv:
+    from md_envs.suites import THREE_RING_LEVELS
+
+    return ThreeRingEnv(obs_type="state", **THREE_RING_LEVELS[name].env_kwargs())
+
+
+@pytest.mark.parametrize(("stiffness", "distance"), [(10.0, 0.119), (2.0, 0.119), (1.0, 0.05)])
+def test_attractor_stiffness_sets_the_radial_pull(stiffness, distance):
+    """From rest, one step under pull F = -k d moves the ball at v = F dt / m = -k d dt (m = 1 kg)."""
+    env = ThreeRingEnv(obs_type="state", attractor_stiffness=stiffness)
+    c1, out = GEOMETRY.centre_radii[0], np.array([math.cos(GATE_1), math.sin(GATE_1)])
+    env.reset(seed=0)
+    # in the middle of gateway 1->2, so no wall touches the ball even at the edge of ring 1
+    for d in (distance, 0.1199):  # 0.1199: just inside the edge, where the pull is 0.12 k (1.2 N by default)
+        env._dynamics.reset(*(c1 + d) * out)
+        x, y, vx, vy = env._dynamics.step(0.0, 0.0)
+        np.testing.assert_allclose([vx, vy], -stiffness * d * 0.05 * out, rtol=1e-9, atol=1e-15)
+
+
+@pytest.mark.parametrize("level", ["easy", "medium"])
+def test_a_push_above_the_edge_pull_passes_the_gateway_and_one_below_settles(level):
+    """At gateway 1->2 an outward push a settles where k (r - c1) = F a, or passes when F a > 0.12 k."""
+    env = _level_env(level)
+    k, c1 = env.attractor_stiffness, GEOMETRY.centre_radii[0]
+    edge_push = k * 0.12 / MAX_FORCE  # the push (in action units) that just balances the pull at the edge
+    env.reset(seed=0, options={"angle": GATE_1})
+    for _ in range(3000):  # the spring relaxes with time constant drag / k = 10 s / k [N/m]: 10 at k = 1
+        _, _, _, _, info = env.step(_radial(GATE_1, 0.8 * edge_push))
+    assert info["ring"] == 1
+    assert np.hypot(*info["position"]) == pytest.approx(c1 + MAX_FORCE * 0.8 * edge_push / k, abs=1e-4)
+    env.reset(seed=0, options={"angle": GATE_1})
+    for _ in range(3000):
+        _, _, _, _, info = env.step(_radial(GATE_1, 1.2 * edge_push))
+    # Both gateways face 22.5 deg at these levels, and ring 2's pull at its edge is the same 0.12 k, so the
+    # push carries on into ring 3 and rests where ring 3's spring balances it or on the outer wall.
+    outer_contact = GEOMETRY.wall_radii[3] - GEOMETRY.wall_half_thickness - GEOMETRY.ball_radius
+    expected = min(GEOMETRY.centre_radii[2] + MAX_FORCE * 1.2 * edge_push / k, outer_contact)
+    assert info["ring"] == 3
+    assert np.hypot(*info["position"]) == pytest.approx(expected, abs=2e-3)
+
+
+def test_gateway_width_sets_the_opening_angle():
+    """A 0.48 m opening on wall 1 (r = 0.46 m) spans 0.48 / 0.46 rad = 59.8 deg; 0.24 m (default) 29.9 deg."""
+    wide = ThreeRingEnv(obs_type="state", gateway_width=0.48)
+    assert 2 * wide.geometry.gateway_half_angle(0) == pytest.approx(0.48 / 0.46)
+    assert math.degrees(2 * GEOMETRY.gateway_half_angle(0)) == pytest.approx(29.894, abs=1e-3)
+    radius, start, extent = wide.geometry.wall_arcs()[1]
+    assert (radius, start, extent) == pytest.approx((0.46, GATE_1 + 0.24 / 0.46, 2 * math.pi - 0.48 / 0.46))
+    # A full radial push 35 deg off the gateway's centre. The default opening ends 14.9 deg off, so wall 1
+    # stands in the ball's way, 0.46 sin(20.1 deg) = 0.158 m from the wall end (more than the ball radius
+    # plus the wall half thickness, 0.085 m). A 0.9 m opening ends 56.0 deg off, 0.46 sin(21.0 deg) =
+    # 0.165 m from the ball's line: it passes.
+    wider = ThreeRingEnv(obs_type="state", gateway_width=0.9)
+    assert math.degrees(wider.geometry.gateway_half_angle(0)) == pytest.approx(56.05, abs=0.01)
+    angle = GATE_1 + math.radians(35.0)
+    for env, ring in ((ThreeRingEnv(obs_type="state"), 1), (wider, 2)):
+        env.reset(seed=0, options={"angle": angle})
+        for _ in range(60):
+            _, _, _, _, info = env.step(_radial(angle, 1.0))
+        assert info["ring"] == ring
+
+
+def test_gateway_angles_place_the_openings():
+    env = ThreeRingEnv(obs_type="state", gateway_angles_deg=(90.0, 90.0))
+    assert env.geometry.gateway_angles == pytest.approx((math.pi / 2, math.pi / 2))
+    env.reset(seed=0, options={"angle": math.pi / 2})  # straight up, under both openings
+    for _ in range(200):
+        _, _, _, _, info = env.step(np.array([0.0, 1.0], np.float32))
+    assert info["ring"] == 3  # a constant push passes both; with the defaults it stops in ring 2 (see above)
+
+
+def test_default_arguments_are_todays_env():
+    env = ThreeRingEnv()
+    assert env.geometry == RingGeometry() and env.attractor_stiffness == ATTRACTOR_STIFFNESS == 10.0
+    assert GEOMETRY.gateway_angles == (math.pi / 8, math.pi / 8 + math.pi) and GEOMETRY.gateway_width == 0.24
+    assert gymnasium.spec("md_envs/ThreeRingState-v0").kwargs == {"obs_type": "state"}
+
+
+def test_pickled_copy_keeps_the_difficulty():
+    env = _level_env("easy")
+    env.reset(seed=4)
+    for _ in range(30):
+        env.step(_radial(1.0, 1.0))
+    copy = pickle.loads(pickle.dumps(env))
+    assert copy.attractor_stiffness == 1.0 and copy.geometry == env.geometry
+    for action in np.random.default_rng(3).uniform(-1, 1, (50, 2)).astype(np.float32):
+        assert np.array_equal(env.step(action)[0], copy.step(action)[0])
+
+
+def test_bad_difficulty_arguments():
+    with pytest.raises(ValueError, match="stiffness must be > 0"):
+        ThreeRingEnv(attractor_stiffness=0.0)
+    with pytest.raises(ValueError, match="gateway_width must be > 0"):
+        ThreeRingEnv(gateway_width=-0.1)
+    with pytest.raises(ValueError, match="takes 2 angles"):
+        ThreeRingEnv(gateway_angles_deg=(10.0,))
+
+
+def test_level_ids_and_tasks_are_registered():
+    import md_envs
+    from md_envs.suites import THREE_RING_LEVELS
+
+    for level in THREE_RING_LEVELS.values():
+        pixels, state = gymnasium.make(level.pixels_id), gymnasium.make(level.state_id)
+        assert pixels.observation_space.shape == (64, 64, 3) and state.observation_space.shape == (4,)
+        made = md_envs.make(level.task, obs_type="state").unwrapped
+        assert made.attractor_stiffness == state.unwrapped.attractor_stiffness
+        assert made.geometry == state.unwrapped.geometry == pixels.unwrapped.geometry
+    assert md_envs.find_task("three_ring_easy").gym_id == "md_envs/ThreeRing-Easy-v0"
+    easy = gymnasium.make("md_envs/ThreeRingState-Easy-v0").unwrapped
+    assert easy.attractor_stiffness == 1.0 and easy.geometry.gateway_width == 0.48
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(gymnasium.make("md_envs/ThreeRing-Medium-v0", render_mode="rgb_array").unwrapped)
+    assert [str(w.message) for w in caught] == []
+
+
+@pytest.mark.parametrize("name", ["easy", "medium", "hard"])
+def test_calibrated_random_reach_rates_reproduce_on_other_seeds(name):
+    """400 episodes on seeds the calibration did not use land within 3 binomial standard deviations."""
+    from md_envs.suites import THREE_RING_LEVELS
+    from md_envs.three_ring.reach import random_reach
+
+    level, n = THREE_RING_LEVELS[name], 400
+    count = random_reach(n, first_seed=100_000, **level.env_kwargs())
+    for rate, measured in ((level.ring2_rate, count.ring2_rate), (level.ring3_rate, count.ring3_rate)):
+        tolerance = 3 * math.sqrt(max(rate * (1 - rate), 1 / n) / n)  # at least 3 of n where rate is ~0
+        assert abs(measured - rate) <= tolerance, (name, rate, measured, tolerance)

@@ -11,8 +11,8 @@ from gymnasium import spaces
 
 from md_envs.errors import UnknownEnvError
 from md_envs.three_ring.expert import expert_action
-from md_envs.three_ring.geometry import RingGeometry
-from md_envs.three_ring.physics import DT, RingDynamics
+from md_envs.three_ring.geometry import GATEWAY_WIDTH, RingGeometry
+from md_envs.three_ring.physics import ATTRACTOR_STIFFNESS, DT, RingDynamics
 from md_envs.three_ring.render import Painter
 
 __all__ = [
@@ -48,13 +48,14 @@ class ThreeRingEnv(gymnasium.Env):
     Study"), seen from the top. A pymunk ball (radius 0.07 m, mass 1 kg) moves on a 2 m x 2 m field with
     four static circular walls at radii 0.22, 0.46, 0.70 and 0.94 m; ring k is the annulus between walls
     k-1 and k (width 0.24 m, centre lines at 0.34, 0.58 and 0.82 m). Rings connect only through two
-    gateways, 0.24 m openings in walls 1 and 2 at 22.5 deg (ring 1 -> 2) and 202.5 deg (ring 2 -> 3),
-    on opposite sides, so ring 3 is reached only by travelling half-way round ring 2. The ring the
-    ball's centre lies in pulls it toward its centre line with a radial spring (10 N/m, i.e. 1.2 N at the
-    ring's edge); linear drag (rate 10 /s) damps the motion. Leaving a ring means pushing against that pull
-    at a gateway: under i.i.d. uniform random actions the edge is about 5.5 standard deviations of the
-    radial spread away, so they essentially never leave ring 1, while a directed push (up to 2.4 N per
-    action component) passes.
+    gateways, by default 0.24 m openings in walls 1 and 2 at 22.5 deg (ring 1 -> 2) and 202.5 deg
+    (ring 2 -> 3), on opposite sides, so ring 3 is reached only by travelling half-way round ring 2. The
+    ring the ball's centre lies in pulls it toward its centre line with a radial spring (by default
+    10 N/m, i.e. 1.2 N at the ring's edge); linear drag (rate 10 /s) damps the motion. Leaving a ring
+    means pushing against that pull at a gateway: by default, under i.i.d. uniform random actions the edge
+    is about 5.5 standard deviations of the radial spread away, so they essentially never leave ring 1,
+    while a directed push (up to 2.4 N per action component) passes. The easier levels lower the pull and
+    widen and align the gateways so that random actions do leave, rarely (``Arguments``).
 
     ## Action space
     ``Box(-1, 1, (2,), float32)``: the force on the ball along +x and +y, in units of 2.4 N. Values outside
@@ -85,12 +86,22 @@ class ThreeRingEnv(gymnasium.Env):
     - ``sparse``: pay only in ring 3.
     - ``episode_length``: steps per episode.
     - ``render_mode``: None or ``"rgb_array"`` (``render()`` returns a 256 x 256 x 3 uint8 frame).
+    - Difficulty (the defaults are ``md_envs/ThreeRing-v0``, the level ``hard``; the ``-Easy`` and
+      ``-Medium`` ids change them, docs/three_ring.md "Difficulty levels"):
+      - ``attractor_stiffness`` [N/m]: the radial spring of every ring; the pull at a ring's edge, 0.12 m
+        from its centre line, is 0.12 m times this (1.2 N by default). Lower is easier to leave.
+      - ``gateway_width`` [m]: arc length of each opening on its wall's circle; the opening angle seen
+        from the axis is ``gateway_width / wall radius`` rad (0.24 m: 30 deg on wall 1, 19.6 deg on wall 2).
+      - ``gateway_angles_deg`` [deg, counter-clockwise from +x]: centres of the openings in wall 1
+        (ring 1 -> 2) and wall 2 (ring 2 -> 3); ``(22.5, 202.5)`` puts them on opposite sides, equal angles
+        put the second right behind the first.
 
     ``env.unwrapped.geometry`` (a ``RingGeometry``) describes the field for plots, with ``ring_of`` and
     ``to_pixel`` helpers; ``env.expert_action()`` is the scripted expert's action for the current state.
 
     ## Version history
-    - v0: first version.
+    - v0: first version. The difficulty arguments came later with defaults that keep these dynamics
+      bit for bit, so ``ThreeRing-v0`` and its siblings stay v0; the ``-Easy`` / ``-Medium`` ids start at v0.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": round(1.0 / DT)}
@@ -103,6 +114,9 @@ class ThreeRingEnv(gymnasium.Env):
         sparse: bool = False,
         episode_length: int = DEFAULT_EPISODE_LENGTH,
         render_mode: str | None = None,
+        attractor_stiffness: float = ATTRACTOR_STIFFNESS,
+        gateway_width: float = GATEWAY_WIDTH,
+        gateway_angles_deg: tuple[float, float] = (22.5, 202.5),
     ):
         if obs_type not in OBS_TYPES:
             raise UnknownEnvError("observation type for three_ring", obs_type, OBS_TYPES)
@@ -114,14 +128,20 @@ class ThreeRingEnv(gymnasium.Env):
         self.sparse = bool(sparse)
         self.episode_length = int(episode_length)
         self.render_mode = render_mode
-        self.geometry = RingGeometry()
+        if len(gateway_angles_deg) != 2:
+            raise ValueError(f"gateway_angles_deg takes 2 angles (walls 1 and 2), got {gateway_angles_deg!r}")
+        self.geometry = RingGeometry(
+            gateway_angles=tuple(math.radians(float(a)) for a in gateway_angles_deg),
+            gateway_width=float(gateway_width),
+        )
+        self.attractor_stiffness = float(attractor_stiffness)
         self.rewards = SPARSE_RING_REWARDS if self.sparse else RING_REWARDS
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         if obs_type == "pixels":
             self.observation_space = spaces.Box(0, 255, (OBS_SIZE, OBS_SIZE, 3), np.uint8)
         else:
             self.observation_space = spaces.Box(-1.0, 1.0, (4,), np.float32)
-        self._dynamics = RingDynamics(self.geometry)
+        self._dynamics = RingDynamics(self.geometry, self.attractor_stiffness)
         self._painter = Painter(self.geometry, OBS_SIZE) if obs_type == "pixels" else None
         self._render_painter: Painter | None = None
         self._inv_half = 1.0 / self.geometry.field_half_size

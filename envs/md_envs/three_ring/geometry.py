@@ -64,6 +64,11 @@ class RingGeometry:
             raise ValueError(
                 f"the outer wall ({radii[-1]} m) must lie inside the field ({self.field_half_size} m)"
             )
+        if not 0 < self.gateway_width < math.pi * radii[1]:
+            raise ValueError(
+                f"gateway_width must be > 0 m and leave part of wall 1 standing "
+                f"(< {math.pi * radii[1]:.2f} m), got {self.gateway_width!r}"
+            )
 
     @property
     def n_rings(self) -> int:

@@ -55,8 +55,12 @@ class RingDynamics:
     the episode from its start with the same actions: both are then exact, wall contacts included.
     """
 
-    def __init__(self, geometry: RingGeometry):
+    def __init__(self, geometry: RingGeometry, stiffness: float = ATTRACTOR_STIFFNESS):
+        if not stiffness > 0:
+            raise ValueError(f"attractor stiffness must be > 0 N/m, got {stiffness!r}")
         self.geometry = geometry
+        self.stiffness = float(stiffness)
+        """Radial spring constant [N/m] of every ring's attractor."""
         self._centres = geometry.centre_radii
         self._r1_sq = geometry.wall_radii[1] ** 2
         self._r2_sq = geometry.wall_radii[2] ** 2
@@ -96,7 +100,7 @@ class RingDynamics:
         for _ in range(SUBSTEPS):
             x, y = body.position
             r = math.sqrt(x * x + y * y)
-            pull = -ATTRACTOR_STIFFNESS * (r - self._centres[self.ring(x, y) - 1]) / r
+            pull = -self.stiffness * (r - self._centres[self.ring(x, y) - 1]) / r
             body.force = (MAX_FORCE * ax + pull * x, MAX_FORCE * ay + pull * y)
             space.step(DT / SUBSTEPS)
         x, y = body.position
@@ -111,10 +115,11 @@ class RingDynamics:
         return x, y, vx, vy
 
     def __getstate__(self) -> dict:
-        return {"geometry": self.geometry, "start": self._start, "actions": list(self._actions)}
+        return {"geometry": self.geometry, "stiffness": self.stiffness, "start": self._start,
+                "actions": list(self._actions)}
 
     def __setstate__(self, state: dict) -> None:
-        self.__init__(state["geometry"])
+        self.__init__(state["geometry"], state["stiffness"])
         self.reset(*state["start"])
         for ax, ay in state["actions"]:
             self.step(ax, ay)
