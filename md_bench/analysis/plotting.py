@@ -163,8 +163,9 @@ def plot_learning_curves(
         title=f"shaded: {what}{marks}",
         title_fontsize=8,
     )
-    bottom = (0.05 + 0.04 * ((len(labels) + 2) // 3)) / max(1.0, rows / 2)
-    fig.tight_layout(rect=(0, min(0.35, bottom), 1, 1))
+    legend_inches = 0.22 * (1 + (len(labels) + 2) // 3) + 0.1  # title and rows of three entries
+    fig.set_figheight(2.7 * rows + legend_inches)
+    fig.tight_layout(rect=(0, legend_inches / fig.get_figheight(), 1, 1))
     return fig
 
 

@@ -24,7 +24,7 @@ def _number(value: float, table: Table) -> str:
 def _interval(cell: Cell, table: Table) -> str:
     """` [low, high]`, with `; k/n` when only k of the n resamples reach the threshold."""
     ci = cell.ci
-    if ci is None or math.isnan(ci.low):
+    if ci is None or math.isnan(ci.low) or ci.hits == 0:
         return ""
     hits = f"; {ci.hits}/{ci.reps}" if ci.hits < ci.reps else ""
     return f" [{_number(ci.low, table)}, {_number(ci.high, table)}{hits}]"

@@ -185,7 +185,9 @@ def tables_report(args: argparse.Namespace) -> int:
         thresholds = [
             merge_tables(list(parts), footer(list(parts))) for parts in zip(*thr_parts, strict=True)
         ]
-    speedups = [speedup_table(t, reference, args.na, budgets_k) for t in thresholds]
+    speedups = [speedup_table(t, reference, args.na, budgets_k) for t in thresholds if len(t.methods) > 1]
+    if not speedups:
+        notes.append(f"No speedup tables: {names(reference)} is the only method.")
     written = []
     for table in [perf, *thresholds, *speedups]:
         table.footer += notes
