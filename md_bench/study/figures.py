@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import matplotlib
 
@@ -22,11 +23,20 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Wedge  # noqa: E402
 
+from md_bench.study.landscape import Landscape, ring_mask  # noqa: E402
 from md_bench.study.three_ring import ALGO_NAMES  # noqa: E402
 from md_envs.three_ring.geometry import RingGeometry  # noqa: E402
 from md_envs.three_ring.render import FLOOR_COLOURS  # noqa: E402
 
-__all__ = ["PooledSnapshot", "draw_field", "plot_curves", "plot_starts", "start_positions"]
+__all__ = [
+    "PooledSnapshot",
+    "draw_field",
+    "plot_curves",
+    "plot_hitting_vs_difficulty",
+    "plot_landscape",
+    "plot_starts",
+    "start_positions",
+]
 
 _GENERATED, _REPLAYED = "#e8590c", "#1864ab"
 _ALGO_COLOURS = {"md": "#d4a017", "dreamerv3": "#2b8a3e", "expert": "#495057", "random": "#adb5bd"}
@@ -188,4 +198,79 @@ def plot_curves(
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
+    return fig
+
+
+def plot_landscape(rows: Sequence[tuple[str, Landscape, np.ndarray | None]],
+                   geometry: RingGeometry) -> Figure:
+    """One row per checkpoint: V, U, I and Psi(anchor, .) over the rings, each map on its own colour scale.
+
+    ``rows`` holds (label, landscape, generated start positions [n, 2] of the run's last snapshot or None);
+    generated starts are drawn on the Psi maps (small dots, those on the field), anchors as white stars.
+    """
+    names = list(dict.fromkeys(name for _, land, _ in rows for name in land.maps))
+    fig, axes = plt.subplots(max(1, len(rows)), max(1, len(names)),
+                             figsize=(2.4 * max(1, len(names)), 2.5 * max(1, len(rows))), squeeze=False)
+    for r, (label, land, generated) in enumerate(rows):
+        on_rings = ring_mask(land.positions(), geometry)
+        step = (land.xs[1] - land.xs[0]) / 2 if len(land.xs) > 1 else 0.0
+        extent = (land.xs[0] - step, land.xs[-1] + step, land.ys[0] - step, land.ys[-1] + step)
+        for c, name in enumerate(names):
+            ax = axes[r][c]
+            if name not in land.maps:
+                ax.set_axis_off()
+                continue
+            draw_field(ax, geometry)
+            values = np.ma.masked_where(~on_rings, land.maps[name])
+            image = ax.imshow(values, origin="lower", extent=extent, cmap="viridis", zorder=0.5,
+                              interpolation="nearest")
+            fig.colorbar(image, ax=ax, fraction=0.046, pad=0.02).ax.tick_params(labelsize=6)
+            if name.startswith("Psi@"):
+                k = list(n for n in land.maps if n.startswith("Psi@")).index(name)
+                if generated is not None and len(generated):
+                    inside = np.all(np.abs(generated) <= geometry.field_half_size, axis=1)
+                    ax.scatter(*generated[inside].T, s=2, c=_GENERATED, alpha=0.5, lw=0, zorder=2)
+                ax.plot(*land.anchors[k], marker="*", color="white", mec="black", ms=9, zorder=3)
+            ax.set_title(name.replace("Psi@", "Psi, anchor at ") + ("°" if "@" in name else ""),
+                         fontsize=8)
+            if c == 0:
+                ax.set_ylabel(f"{label}\n{land.env_step:,} env steps", fontsize=8)
+    fig.suptitle("Relay landscape over the rings (state of a ball at rest at each position; orange: "
+                 "generated starts, last snapshot)", fontsize=9)
+    fig.tight_layout(rect=(0, 0, 1, 0.95))
+    return fig
+
+
+def plot_hitting_vs_difficulty(summary: Any, levels: Sequence[str], budget: int) -> Figure:
+    """First hitting time of rings 2 and 3 (median, 95% CI bars) against the level, one line per policy.
+
+    ``summary`` is the difficulty summary frame (columns ``difficulty``, ``algo``, ``ring<K>_median``,
+    ``ring<K>_median_ci_low/high``, ``ring<K>_censored``, ``runs``); censored medians are drawn hollow.
+    """
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
+    x_of = {level: i for i, level in enumerate(levels)}
+    algos = list(dict.fromkeys(summary["algo"]))
+    for ax, ring in zip(axes, (2, 3), strict=True):
+        for j, algo in enumerate(algos):
+            rows = summary[summary["algo"] == algo]
+            x = np.array([x_of[d] for d in rows["difficulty"]], dtype=float) + 0.06 * (j - len(algos) / 2)
+            med = rows[f"ring{ring}_median"].to_numpy(float)
+            low, high = rows[f"ring{ring}_median_ci_low"].to_numpy(float), rows[f"ring{ring}_median_ci_high"]
+            colour = _ALGO_COLOURS.get(algo)
+            ax.errorbar(x, med, yerr=[med - low, high.to_numpy(float) - med], color=colour, lw=1.2,
+                        capsize=3, marker="", label=_label(algo))
+            censored = (rows[f"ring{ring}_censored"] * 2 > rows["runs"]).to_numpy()  # median is the budget
+            ax.scatter(x[~censored], med[~censored], color=colour, zorder=3, s=22)
+            ax.scatter(x[censored], med[censored], facecolor="white", edgecolor=colour, zorder=3, s=22)
+        ax.axhline(budget, color="#868e96", ls=":", lw=1)
+        ax.set_xticks(range(len(levels)), levels)
+        ax.set_xlim(-0.5, len(levels) - 0.5)
+        ax.set_yscale("log")
+        ax.set_title(f"first hitting time of ring {ring}", fontsize=9)
+        ax.set_xlabel("difficulty")
+    axes[0].set_ylabel("env steps (median over seeds, 95% CI)")
+    axes[0].legend(fontsize=7, loc="lower right")
+    fig.suptitle(f"Hitting time against difficulty (hollow: the median run is censored at the budget, "
+                 f"{budget:,} env steps, dotted)", fontsize=9)
+    fig.tight_layout(rect=(0, 0, 1, 0.93))
     return fig

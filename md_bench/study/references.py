@@ -1,9 +1,10 @@
 """The study's upper and lower references: the scripted expert and uniformly random actions, run in the env.
 
-Each reference policy runs in ``md_envs.make("three_ring", obs_type="state")`` (the dynamics do not depend
-on the observation type) for the same seeds and the same env-step budget as the trained runs, episode after
-episode, and reports the first hitting times of rings 2 and 3 and its episode returns. The first reset of a
-seed is seeded with that seed; later resets continue the env's own random stream.
+Each reference policy runs in ``md_envs.make(task, obs_type="state")``, the task of the runs' difficulty
+level (the dynamics do not depend on the observation type), for the same seeds and the same env-step budget
+as the trained runs, episode after episode, and reports the first hitting times of rings 2 and 3 and its
+episode returns. The first reset of a seed is seeded with that seed; later resets continue the env's own
+random stream.
 """
 
 from __future__ import annotations
@@ -39,11 +40,11 @@ class ReferenceRollout:
                 for ring in RINGS]
 
 
-def run_reference(policy: str, seed: int, budget: int) -> ReferenceRollout:
-    """Run ``policy`` for up to ``budget`` env steps; stop after the episode in which ring 3 is reached."""
+def run_reference(policy: str, seed: int, budget: int, task: str = TASK) -> ReferenceRollout:
+    """Up to ``budget`` env steps of ``policy`` on ``task``; stops after the episode that reaches ring 3."""
     if policy not in POLICIES:
         raise UserError(f"unknown reference policy {policy!r}; allowed: {', '.join(POLICIES)}")
-    env = md_envs.make(TASK, obs_type="state")
+    env = md_envs.make(task, obs_type="state")
     base = env.unwrapped
     rng = np.random.default_rng(seed)
     hits: dict[int, int | None] = {ring: None for ring in RINGS}

@@ -1,8 +1,13 @@
-"""The study's outputs from its run directories: hitting_times.csv, summary.csv/.md, starts.png, curves.png.
+"""The study's outputs from its run directories, per difficulty level and over the levels.
+
+Per level, in ``<out>/<level>/``: hitting_times.csv, summary.csv/.md, diagnostics.csv, landscape.csv,
+starts.png, curves.png, landscape.png. Over the levels, in ``<out>/``: summary.csv/.md (a row per level and
+policy) and hitting_vs_difficulty.png.
 
 Only runs whose run.json says ``done`` enter the tables and figures (a run cut short would be censored at
-fewer steps than the budget); the others are listed under the table. The expert and random references
-are rolled out here, for the same seeds and budget.
+fewer steps than the budget); the others are listed under the table. A level without a done run writes
+nothing, so an ``--analyse-only`` before its runs exist cannot replace committed tables. The expert and
+random references are rolled out here, at the same level, for the same seeds and budget.
 """
 
 from __future__ import annotations
@@ -14,8 +19,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+import md_envs
 from md_bench.atomic import atomic_path
 from md_bench.launch.plan import RunSpec
+from md_bench.study.diagnostics import DIAGNOSTIC_COLUMNS, mean_diagnostics, run_diagnostics
 from md_bench.study.hitting import (
     RINGS,
     HittingTime,
@@ -24,15 +31,43 @@ from md_bench.study.hitting import (
     ratio_table,
     summary_table,
 )
+from md_bench.study.landscape import GATEWAY_RADIUS, Landscape, landscape_of, landscape_rows
 from md_bench.study.references import POLICIES, ReferenceRollout, run_reference
 from md_bench.study.rundata import RunData, read_run
-from md_bench.study.three_ring import ALGO_NAMES, REFERENCE_ALGO, StudyBudget
+from md_bench.study.three_ring import ALGO_NAMES, LEVELS, REFERENCE_ALGO, StudyBudget
 from md_bench.training.run_dir import atomic_write_text
 from md_envs.three_ring.geometry import RingGeometry
 
-__all__ = ["OUTPUT_FILES", "SUMMARY_CSV_COLUMNS", "Report", "pooled_snapshots", "write_report"]
+__all__ = [
+    "DIFFICULTY_COLUMNS",
+    "DIFFICULTY_FILES",
+    "LANDSCAPE_COLUMNS",
+    "OUTPUT_FILES",
+    "SUMMARY_CSV_COLUMNS",
+    "Report",
+    "pooled_snapshots",
+    "write_difficulty_summary",
+    "write_report",
+]
 
-OUTPUT_FILES = ("hitting_times.csv", "summary.csv", "summary.md", "starts.png", "curves.png")
+OUTPUT_FILES = ("hitting_times.csv", "summary.csv", "summary.md", "diagnostics.csv", "landscape.csv",
+                "starts.png", "curves.png", "landscape.png")
+DIFFICULTY_FILES = ("summary.csv", "summary.md", "hitting_vs_difficulty.png")
+LANDSCAPE_COLUMNS = ("algo", "seed", "env_step", "map", "peak_x", "peak_y", "peak_ring",
+                     "peak_gateway_distance", "gateway_z", "min", "max")
+_STAT = ("reached", "censored", "median", "median_ci_low", "median_ci_high", "mean", "mean_ci_low",
+         "mean_ci_high")
+_RATIO = ("median", "median_ci_low", "median_ci_high", "mean", "mean_ci_low", "mean_ci_high")
+_RATIO_SOURCE = ("ratio_of_medians", "median_ratio_ci_low", "median_ratio_ci_high", "ratio_of_means",
+                 "mean_ratio_ci_low", "mean_ratio_ci_high")  # the ratio_table columns of _RATIO
+#: The summary over levels: a row per (difficulty, policy); ``ring<K>_*`` the hitting-time statistics,
+#: ``ratio<K>_*`` DreamerV3's hitting time over this policy's (ratio of medians / means, 95% CIs), then the
+#: mean over seeds of MD's diagnostics (diagnostics.csv), empty where a policy logs none.
+DIFFICULTY_COLUMNS = (
+    "difficulty", "algo", "runs", "budget", "random_episode_ring2_rate",
+    *(f"ring{k}_{c}" for k in RINGS for c in _STAT), *(f"ratio{k}_{c}" for k in RINGS for c in _RATIO),
+    *DIAGNOSTIC_COLUMNS[3:],
+)
 #: summary.csv: ``kind`` is ``hitting_time`` (per policy and ring) or ``ratio`` (``algo`` = "a/b": a's
 #: hitting time over b's; median/mean are the ratio of medians/means, runs/reached/censored count both).
 SUMMARY_CSV_COLUMNS = (
@@ -46,12 +81,17 @@ _PAPER_RATIO = 4.2
 
 @dataclass(frozen=True)
 class Report:
-    """What ``write_report`` wrote and from which runs."""
+    """What ``write_report`` wrote for one level and from which runs, with its tables for the summary."""
 
+    level: str
     out: Path
     files: tuple[Path, ...]
     used: tuple[str, ...]  # algo/seed_k of the done runs that entered the tables
     left_out: tuple[str, ...]  # algo/seed_k (state) of runs that did not
+    hits: pd.DataFrame  # hitting_times.csv
+    summary: pd.DataFrame  # per (policy, ring): hitting_time rows of summary.csv
+    ratios: pd.DataFrame  # DreamerV3 over every other algo and both references, per ring
+    diagnostics: pd.DataFrame  # diagnostics.csv
 
 
 def _name(algo: str) -> str:
@@ -119,14 +159,22 @@ def _summary_csv(summary: pd.DataFrame, ratios: pd.DataFrame, hits: pd.DataFrame
     return pd.DataFrame(rows, columns=list(SUMMARY_CSV_COLUMNS))
 
 
-def _markdown(budget: StudyBudget, steps: int, summary: pd.DataFrame, ratios: pd.DataFrame,
+def _level_line(level: str) -> str:
+    spec = LEVELS[level]
+    settings = ", ".join(f"{k}={v}" for k, v in spec.kwargs) or "the env's defaults"
+    return (f"Difficulty `{level}`: task `{spec.task}` ({settings}); uniformly random actions reach ring 2 "
+            f"in {spec.ring2_rate:.1%} and ring 3 in {spec.ring3_rate:.2%} of 500-step episodes "
+            "(docs/three_ring.md).")
+
+
+def _markdown(budget: StudyBudget, level: str, steps: int, summary: pd.DataFrame, ratios: pd.DataFrame,
               runs: Sequence[RunData], refs: Sequence[ReferenceRollout], left_out: Sequence[str],
-              command: str, n_boot: int) -> str:
+              command: str, n_boot: int, diagnostics: pd.DataFrame, landscape: pd.DataFrame) -> str:
     lines = [
-        f"# Three-Ring case study: first hitting times (budget `{budget.name}`)",
+        f"# Three-Ring case study: first hitting times (budget `{budget.name}`, difficulty `{level}`)",
         "",
         f"{budget.description}; {budget.obs} observations, preset `{budget.preset}`, "
-        f"{steps:,} env steps per run. Made by `{command}`.",
+        f"{steps:,} env steps per run. {_level_line(level)} Made by `{command}`.",
         "",
         "First hitting time: the env step (counted from the start of training, the random-action prefill "
         "included, evaluation episodes not counted) at which a training episode first reached the ring. "
@@ -186,11 +234,65 @@ def _markdown(budget: StudyBudget, steps: int, summary: pd.DataFrame, ratios: pd
     lines += ["", "The expert and the random policy run directly in the env (state observations; the "
               "dynamics do not depend on the observation), one rollout per seed over the same budget; the "
               "expert's rollout stops after the episode in which it reaches ring 3.", ""]
+    lines += _diagnostics_markdown(diagnostics) + _landscape_markdown(landscape)
     if left_out:
         lines += ["Runs not in these tables (not done): " + ", ".join(left_out) + ".", ""]
     lines += ["Figures: `starts.png` (where imagination starts, decoded ball positions over the rings, "
-              "generated vs replayed starts), `curves.png` (training return and ring reached).", ""]
+              "generated vs replayed starts), `curves.png` (training return and ring reached), "
+              "`landscape.png` (V, U, I and Psi over the rings, one checkpoint per algorithm).", ""]
     return "\n".join(lines)
+
+
+def _num(value: float, digits: int = 3) -> str:
+    return "-" if not np.isfinite(value) else f"{value:.{digits}f}"
+
+
+def _share(value: float) -> str:
+    return "-" if not np.isfinite(value) else f"{value:.0%}"
+
+
+def _diagnostics_markdown(diagnostics: pd.DataFrame) -> list[str]:
+    logged = diagnostics[np.isfinite(diagnostics["psi_generated"].to_numpy(float))]
+    if logged.empty:
+        return []
+    lines = ["## Mind Dreamer's diagnostics", "",
+             "Means over seeds; logged values are averaged over the second half of each run. "
+             "Psi of generated states vs of replayed negatives for the same anchors (`md/psi_generated`, "
+             "`md/psi_replay`); self-consistency error of generated vs imagined states "
+             "(`md/cycle_err_*`); share of generated starts decoded off the field (all snapshots / the "
+             f"last); share of the last snapshot's starts within {GATEWAY_RADIUS} m of a gateway, generated "
+             "vs replayed, beside the share of the rings' area there (what uniform starts would give).",
+             "",
+             "| algo | seeds | Psi generated | Psi replay | cycle err generated | cycle err imagined | "
+             "off field (all / last) | at a gateway: generated / replayed / area |",
+             "|---|---|---|---|---|---|---|---|"]
+    for algo, group in logged.groupby("algo", sort=False):
+        m = mean_diagnostics(group.to_dict("records"))
+        lines.append(
+            f"| {_name(algo)} | {len(group)} | {_num(m['psi_generated'])} | {_num(m['psi_replay'])} | "
+            f"{_num(m['cycle_err_generated'])} | {_num(m['cycle_err_imagined'])} | "
+            f"{_share(m['generated_off_field'])} / {_share(m['generated_off_field_last'])} | "
+            f"{_share(m['generated_at_gateway'])} / {_share(m['replayed_at_gateway'])} / "
+            f"{_share(m['rings_at_gateway'])} |")
+    return lines + [""]
+
+
+def _landscape_markdown(landscape: pd.DataFrame) -> list[str]:
+    if landscape.empty:
+        return []
+    lines = ["## Relay landscape (landscape.csv, landscape.png)", "",
+             "Each map evaluated on a grid of true ball positions at the run's final checkpoint. *Peak at "
+             f"a gateway*: seeds whose highest point on the rings lies within {GATEWAY_RADIUS} m of a "
+             "gateway's centre; *gateway z*: (mean within that distance - mean elsewhere on the rings) / "
+             "std on the rings, median over seeds (> 0: higher at the gateways).", "",
+             "| algo | map | seeds | peak at a gateway | gateway z (median) | peak ring (per seed) |",
+             "|---|---|---|---|---|---|"]
+    for (algo, name), group in landscape.groupby(["algo", "map"], sort=False):
+        at_gate = int((group["peak_gateway_distance"] <= GATEWAY_RADIUS).sum())
+        rings = ", ".join(str(r) for r in group["peak_ring"])
+        lines.append(f"| {_name(algo)} | {name} | {len(group)} | {at_gate} of {len(group)} | "
+                     f"{group['gateway_z'].median():+.2f} | {rings} |")
+    return lines + [""]
 
 
 def _curve(run: RunData, column: str) -> tuple[np.ndarray, np.ndarray]:
@@ -205,20 +307,46 @@ def _save_png(fig: object, path: Path) -> None:
     plt.close(fig)  # type: ignore[arg-type]
 
 
+def _landscape_figure_rows(runs: Sequence[RunData], lands: dict[str, Landscape],
+                           geometry: RingGeometry) -> list[tuple[str, Landscape, np.ndarray | None]]:
+    """For landscape.png: the lowest seed of each algorithm that has a landscape, with its last starts."""
+    from md_bench.study.figures import start_positions
+
+    rows, seen = [], set()
+    for run in sorted(runs, key=lambda r: r.seed):
+        key = f"{run.algo}/seed_{run.seed}"
+        if run.algo in seen or key not in lands:
+            continue
+        seen.add(run.algo)
+        generated = None
+        if run.snapshot_paths:
+            snap = run.snapshot(len(run.snapshot_paths) - 1)
+            generated = start_positions(snap.obs, geometry)[snap.generated]
+        rows.append((f"{_name(run.algo)} seed {run.seed}", lands[key], generated))
+    order = {algo: i for i, algo in enumerate(dict.fromkeys(run.algo for run in runs))}
+    return sorted(rows, key=lambda row: order[row[1].algo])
+
+
 def write_report(budget: StudyBudget, specs: Sequence[RunSpec], out: Path, command: str,
-                 n_boot: int = 10_000, boot_seed: int = 0) -> Report:
-    """Read the runs of ``specs``, roll out the references, and write every output file into ``out``."""
-    from md_bench.study.figures import plot_curves, plot_starts
+                 n_boot: int = 10_000, boot_seed: int = 0, level: str = "hard") -> Report | None:
+    """Read the runs of one level, roll out its references, and write every per-level file into ``out``.
+
+    None (nothing written) when none of the runs is done.
+    """
+    from md_bench.study.figures import plot_curves, plot_landscape, plot_starts
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    geometry = RingGeometry()
+    task = LEVELS[level].task
     steps = max(spec.budget for spec in specs)
     runs_all = [read_run(spec.algo, spec.seed, spec.out, spec.budget) for spec in specs]
     runs = [run for run in runs_all if run.status == "done"]
     left_out = tuple(f"{run.algo}/seed_{run.seed} ({run.status})" for run in runs_all if run.status != "done")
+    if not runs:
+        return None
+    out.mkdir(parents=True, exist_ok=True)
+    geometry = md_envs.make(task, obs_type="state").unwrapped.geometry
     seeds = sorted({spec.seed for spec in specs})
-    refs = [run_reference(policy, seed, steps) for policy in POLICIES for seed in seeds]
+    refs = [run_reference(policy, seed, steps, task) for policy in POLICIES for seed in seeds]
     times = [t for run in runs for t in run_hitting_times(run)]
     times += [t for ref in refs for t in ref.hitting_times()]
     hits = hitting_frame(times)
@@ -226,12 +354,27 @@ def write_report(budget: StudyBudget, specs: Sequence[RunSpec], out: Path, comma
     algos = list(dict.fromkeys(run.algo for run in runs))
     others = [a for a in algos if a != REFERENCE_ALGO] if REFERENCE_ALGO in algos else []
     ratios = ratio_table(hits, REFERENCE_ALGO, others, n_boot=n_boot, seed=boot_seed)
+    ref_ratios = ratio_table(hits, REFERENCE_ALGO, POLICIES if REFERENCE_ALGO in algos else [],
+                             n_boot=n_boot, seed=boot_seed)
+    diagnostics = pd.DataFrame([run_diagnostics(run, geometry) for run in runs],
+                               columns=list(DIAGNOSTIC_COLUMNS))
+    lands: dict[str, Landscape] = {}
+    land_rows = []
+    for run in runs:
+        land = landscape_of(run.path, run.env_steps)
+        if land is not None:
+            lands[f"{run.algo}/seed_{run.seed}"] = land
+            land_rows += [{"algo": run.algo, "seed": run.seed, "env_step": land.env_step, **row}
+                          for row in landscape_rows(land, geometry)]
+    landscape = pd.DataFrame(land_rows, columns=list(LANDSCAPE_COLUMNS))
 
     paths = {name: out / name for name in OUTPUT_FILES}
     atomic_write_text(paths["hitting_times.csv"], hits.to_csv(index=False))
     atomic_write_text(paths["summary.csv"], _summary_csv(summary, ratios, hits).to_csv(index=False))
-    atomic_write_text(paths["summary.md"], _markdown(budget, steps, summary, ratios, runs, refs, left_out,
-                                                     command, n_boot))
+    atomic_write_text(paths["diagnostics.csv"], diagnostics.to_csv(index=False))
+    atomic_write_text(paths["landscape.csv"], landscape.to_csv(index=False))
+    atomic_write_text(paths["summary.md"], _markdown(budget, level, steps, summary, ratios, runs, refs,
+                                                     left_out, command, n_boot, diagnostics, landscape))
     by_algo = {algo: [run for run in runs if run.algo == algo] for algo in algos}
     starts = {algo: pooled_snapshots(mine, budget.snapshots, geometry) for algo, mine in by_algo.items()}
     _save_png(plot_starts({a: s for a, s in starts.items() if s} or {"no snapshots": []}, geometry),
@@ -241,5 +384,97 @@ def write_report(budget: StudyBudget, specs: Sequence[RunSpec], out: Path, comma
     ref_returns = {p: float(np.mean([x for ref in refs if ref.policy == p for x in ref.returns]))
                    for p in POLICIES}
     _save_png(plot_curves(curve, ring, ref_returns, steps), paths["curves.png"])
+    files = [p for name, p in paths.items() if name != "landscape.png"]
+    figure_rows = _landscape_figure_rows(runs, lands, geometry)
+    if figure_rows:
+        _save_png(plot_landscape(figure_rows, geometry), paths["landscape.png"])
+        files.append(paths["landscape.png"])
     used = tuple(f"{run.algo}/seed_{run.seed}" for run in runs)
-    return Report(out, tuple(paths.values()), used, left_out)
+    return Report(level, out, tuple(files), used, left_out, hits, summary,
+                  pd.concat([ratios, ref_ratios], ignore_index=True), diagnostics)
+
+
+def difficulty_frame(reports: Sequence[Report]) -> pd.DataFrame:
+    """The summary over levels: a row per (difficulty, policy) in DIFFICULTY_COLUMNS."""
+    rows = []
+    for report in reports:
+        for algo in dict.fromkeys(report.summary["algo"]):
+            row: dict[str, object] = {"difficulty": report.level, "algo": algo,
+                                      "random_episode_ring2_rate": LEVELS[report.level].ring2_rate}
+            for ring in RINGS:
+                stats = report.summary[(report.summary["algo"] == algo) & (report.summary["ring"] == ring)]
+                record = stats.iloc[0]
+                row.update(runs=int(record["runs"]), budget=int(record["budget"]))
+                row.update({f"ring{ring}_{c}": record[c] for c in _STAT})
+                ratios = report.ratios
+                ratio = ratios[(ratios["denominator"] == algo) & (ratios["ring"] == ring)]
+                for column, name in zip(_RATIO, _RATIO_SOURCE, strict=True):
+                    row[f"ratio{ring}_{column}"] = float(ratio.iloc[0][name]) if len(ratio) else float("nan")
+            mine = report.diagnostics[report.diagnostics["algo"] == algo].to_dict("records")
+            row.update(mean_diagnostics(mine) if mine else {c: float("nan") for c in DIAGNOSTIC_COLUMNS[3:]})
+            rows.append(row)
+    return pd.DataFrame(rows, columns=list(DIFFICULTY_COLUMNS))
+
+
+def _difficulty_markdown(budget: StudyBudget, frame: pd.DataFrame, reports: Sequence[Report],
+                         command: str) -> str:
+    lines = [
+        f"# Three-Ring case study over difficulty levels (budget `{budget.name}`)", "",
+        f"{budget.description}. Made by `{command}`. One row per level and policy; per-level tables, "
+        "figures and the runs left out are in `<level>/summary.md`.", "",
+    ]
+    lines += [_level_line(report.level) for report in reports] + [""]
+    lines += [
+        "First hitting time (env steps from the start of training) of each ring: median [95% bootstrap CI] "
+        "over seeds, censored runs counted as the budget (>= marks a lower bound). Ratio: "
+        f"{_name(REFERENCE_ALGO)}'s hitting time over the policy's, ratio of medians [95% CI] (> 1: the "
+        f"policy is faster; the paper reports \"nearly {_PAPER_RATIO}x\" for MD); bounded, not measured, "
+        "where a side is censored.", "",
+        "| difficulty | policy | runs | ring 2: median [CI] | censored | ratio | ring 3: median [CI] | "
+        "censored | ratio |", "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in frame.to_dict("records"):
+        cells = [row["difficulty"], _name(row["algo"]), str(row["runs"])]
+        for ring in RINGS:
+            stat, ratio = f"ring{ring}_", f"ratio{ring}_"
+            bound = ">= " if row[stat + "censored"] else ""
+            cells.append(f"{bound}{_steps(row[stat + 'median'])} [{_steps(row[stat + 'median_ci_low'])}, "
+                         f"{_steps(row[stat + 'median_ci_high'])}]")
+            cells.append(str(row[stat + "censored"]))
+            cells.append(f"{_ratio(row[ratio + 'median'])} [{_ratio(row[ratio + 'median_ci_low'])}, "
+                         f"{_ratio(row[ratio + 'median_ci_high'])}]" if np.isfinite(row[ratio + "median"])
+                         else "-")
+        lines.append("| " + " | ".join(cells) + " |")
+    diag = frame[np.isfinite(frame["psi_generated"].to_numpy(float))]
+    if not diag.empty:
+        lines += ["", "Mind Dreamer's diagnostics beside the hitting times (mean over seeds; "
+                  "`<level>/summary.md` explains each):", "",
+                  "| difficulty | algo | Psi generated / replay | cycle err generated / imagined | "
+                  "generated off field (all / last) | last starts at a gateway: generated / replayed / "
+                  "area |",
+                  "|---|---|---|---|---|---|"]
+        for row in diag.to_dict("records"):
+            lines.append(
+                f"| {row['difficulty']} | {_name(row['algo'])} | {_num(row['psi_generated'])} / "
+                f"{_num(row['psi_replay'])} | {_num(row['cycle_err_generated'])} / "
+                f"{_num(row['cycle_err_imagined'])} | {_share(row['generated_off_field'])} / "
+                f"{_share(row['generated_off_field_last'])} | {_share(row['generated_at_gateway'])} / "
+                f"{_share(row['replayed_at_gateway'])} / {_share(row['rings_at_gateway'])} |")
+    lines += ["", "Figure: `hitting_vs_difficulty.png`.", ""]
+    return "\n".join(lines)
+
+
+def write_difficulty_summary(budget: StudyBudget, reports: Sequence[Report], out: Path,
+                             command: str) -> tuple[Path, ...]:
+    """Write summary.csv, summary.md and hitting_vs_difficulty.png over the levels' reports into ``out``."""
+    from md_bench.study.figures import plot_hitting_vs_difficulty
+
+    out = Path(out)
+    frame = difficulty_frame(reports)
+    paths = {name: out / name for name in DIFFICULTY_FILES}
+    atomic_write_text(paths["summary.csv"], frame.to_csv(index=False))
+    atomic_write_text(paths["summary.md"], _difficulty_markdown(budget, frame, reports, command))
+    steps = int(frame["budget"].max())
+    _save_png(plot_hitting_vs_difficulty(frame, [r.level for r in reports], steps),
+              paths["hitting_vs_difficulty.png"])
+    return tuple(paths.values())

@@ -11,11 +11,28 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from md_bench.errors import UserError
+from md_envs.suites import THREE_RING_LEVELS, ThreeRingLevel
 
-__all__ = ["ALGO_NAMES", "BUDGETS", "DEFAULT_ALGOS", "REFERENCE_ALGO", "TASK", "StudyBudget", "get_budget"]
+__all__ = [
+    "ALGO_NAMES",
+    "BUDGETS",
+    "DEFAULT_ALGOS",
+    "DEFAULT_DIFFICULTY",
+    "LEVELS",
+    "REFERENCE_ALGO",
+    "TASK",
+    "StudyBudget",
+    "get_budget",
+    "parse_difficulty",
+]
 
-#: The suite task every run of the study trains on (dense rewards 0.1 / 0.4 / 1.0 per step by ring).
+#: The suite task of the default level, ``hard`` (dense rewards 0.1 / 0.4 / 1.0 per step by ring).
 TASK = "three_ring"
+#: The difficulty levels, easiest first: each trains on its own task (``three_ring_easy``, ...; the env's
+#: stiffness and gateways differ, docs/three_ring.md "Difficulty levels"); ``hard`` is ``three_ring``.
+LEVELS: dict[str, ThreeRingLevel] = THREE_RING_LEVELS
+#: Levels trained when ``--difficulty`` is not given.
+DEFAULT_DIFFICULTY = ("hard",)
 #: Algorithms of the study by default; ``--algos`` replaces the list.
 DEFAULT_ALGOS = ("md", "dreamerv3")
 #: How tables and figures name the study's algorithms (other algos appear under their id).
@@ -100,3 +117,12 @@ def get_budget(name: str) -> StudyBudget:
     if name not in BUDGETS:
         raise UserError(f"unknown budget {name!r}; allowed: {', '.join(BUDGETS)}")
     return BUDGETS[name]
+
+
+def parse_difficulty(text: str | None) -> list[str]:
+    """``easy,medium`` as levels in easy-to-hard order; UserError naming the levels otherwise."""
+    names = [name.strip() for name in (text or "").split(",") if name.strip()]
+    unknown = [name for name in names if name not in LEVELS]
+    if unknown or not names:
+        raise UserError(f"--difficulty takes a comma list of levels from {', '.join(LEVELS)}, got {text!r}")
+    return [name for name in LEVELS if name in names]
