@@ -62,7 +62,8 @@ def register(subparsers: Any) -> None:
 
 def run_three_ring(args: argparse.Namespace) -> int:
     """Sweep each level (unless --analyse-only), then write the outputs; 0 when every run is done."""
-    from md_bench.errors import EXIT_FAILED, UserError
+    from md_bench.errors import UserError
+    from md_bench.launch.commands import EXIT_INTERRUPTED
     from md_bench.launch.plan import parse_list, parse_seeds
     from md_bench.launch.status import collect_status, format_status
     from md_bench.study import sweep
@@ -99,7 +100,7 @@ def run_three_ring(args: argparse.Namespace) -> int:
         for level in levels:
             for part in sweep.pending_requests(requests[level]):
                 part_code = sweep.run(part)
-                if part_code not in (0, EXIT_FAILED):  # stopped by a signal: every run has checkpointed
+                if part_code == EXIT_INTERRUPTED:  # Ctrl-C or SIGTERM: every run has checkpointed
                     return part_code
                 code = max(code, part_code)
                 write_report(budget, specs[level], out / level, _command(budget, level, algos, seeds),
