@@ -39,7 +39,7 @@ def _bin(text: str) -> float:
 
 
 def _label(text: str) -> object:
-    from md_bench.analysis.sources import Label
+    from md_bench.analysis.labels import Label
 
     try:
         return Label.parse(text)

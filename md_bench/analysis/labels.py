@@ -10,6 +10,7 @@ from md_envs.suites import DMC20
 
 __all__ = [
     "NAMES",
+    "Label",
     "PAPER_METHODS",
     "PAPER_TASKS",
     "Names",
@@ -87,6 +88,27 @@ class Names:
 
 
 NAMES = Names()
+
+
+@dataclass(frozen=True)
+class Label:
+    """`--label [N:]OLD=NEW`: a display name, or (with N) a new name for a method of the N-th SOURCE."""
+
+    old: str
+    new: str
+    source: int | None = None  # 1-based position among the SOURCEs
+
+    @classmethod
+    def parse(cls, text: str) -> Label:
+        """`OLD=NEW` or `N:OLD=NEW`; ValueError with a message on anything else."""
+        old, sep, new = text.partition("=")
+        source = None
+        head, colon, rest = old.partition(":")
+        if colon and head.strip().isdigit():
+            source, old = int(head), rest
+        if not sep or not old.strip() or not new.strip():
+            raise ValueError(f"expected OLD=NEW or N:OLD=NEW (N = position of the SOURCE), got {text!r}")
+        return cls(old.strip(), new.strip(), source)
 
 
 def order_methods(methods: list[str] | set[str] | tuple[str, ...]) -> list[str]:

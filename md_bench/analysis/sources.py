@@ -17,7 +17,7 @@ import pandas as pd
 
 from md_bench.analysis.align import bin_points, median_spacing, steps_text
 from md_bench.analysis.curves import read_scores_json, read_tidy_csv
-from md_bench.analysis.labels import PAPER_METHODS, Names, order_methods
+from md_bench.analysis.labels import PAPER_METHODS, Label, Names, order_methods
 from md_bench.analysis.rundirs import CURVE_FILES, CURVES, describe_curve, load_results_tree
 from md_bench.errors import UserError
 
@@ -26,7 +26,6 @@ __all__ = [
     "PAPER",
     "TOLERANCE",
     "CurveSource",
-    "Label",
     "SourceSet",
     "default_curve",
     "load_curves",
@@ -42,27 +41,6 @@ _ALLOWED = (
     "'paper', a results directory of runs, a .csv file (algo,task,seed,step,return) "
     "or a .json/.json.gz DreamerV3 scores file"
 )
-
-
-@dataclass(frozen=True)
-class Label:
-    """`--label [N:]OLD=NEW`: a display name, or (with N) a new name for a method of the N-th SOURCE."""
-
-    old: str
-    new: str
-    source: int | None = None  # 1-based position among the SOURCEs
-
-    @classmethod
-    def parse(cls, text: str) -> Label:
-        """`OLD=NEW` or `N:OLD=NEW`; ValueError with a message on anything else."""
-        old, sep, new = text.partition("=")
-        source = None
-        head, colon, rest = old.partition(":")
-        if colon and head.strip().isdigit():
-            source, old = int(head), rest
-        if not sep or not old.strip() or not new.strip():
-            raise ValueError(f"expected OLD=NEW or N:OLD=NEW (N = position of the SOURCE), got {text!r}")
-        return cls(old.strip(), new.strip(), source)
 
 
 @dataclass

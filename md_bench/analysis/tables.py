@@ -199,12 +199,14 @@ def performance_table(
     return mark_table(table)
 
 
-def _threshold_cell(hits: np.ndarray, how: str, boot: np.ndarray | None, confidence: float) -> Cell:
+def _threshold_cell(
+    hits: np.ndarray, how: str, boot: np.ndarray | None, confidence: float, seeds: int
+) -> Cell:
     reached = hits[~np.isnan(hits)] / 1000.0
     extra: dict = {}
     if boot is not None:
         extra["boot"] = boot / 1000.0
-        if hits.size > 1 or how == "mean-curve":
+        if seeds > 1:  # resampling one seed gives it back: no interval
             extra["ci"] = percentile_interval(extra["boot"], confidence)
     if reached.size == 0:
         return Cell(status="na", **extra)
@@ -253,6 +255,7 @@ def threshold_tables(
                     spec.hit,
                     None if boots is None else boots[i],
                     spec.confidence,
+                    len(run.seeds),
                 )
     footer = [
         spec.describe(names),

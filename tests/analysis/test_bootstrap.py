@@ -79,8 +79,11 @@ def test_threshold_and_speedup_cells_carry_intervals_with_the_known_answer():
     # Method m: FAST and SLOW above -> point estimate 30k (mean curve 50 until 30k), resamples 10k (1/4) or
     # 30k (3/4). Speedup 40k / 30k = 1.33x; resampled 4x (1/4) or 1.33x (3/4): interval [1.33x, 4.00x].
     ref = [0, 0, 0, 0, 100, 100]
-    curves = tidy({("dreamerv3", 0): ref, ("dreamerv3", 1): ref, ("m", 0): FAST, ("m", 1): SLOW})
+    curves = tidy(
+        {("dreamerv3", 0): ref, ("dreamerv3", 1): ref, ("m", 0): FAST, ("m", 1): SLOW, ("one", 0): FAST}
+    )
     (t90,), _ = threshold_tables(curves, ThresholdSpec(reps=2000, seed=0), (90,))
+    assert cell_text(t90.cell("t", "one"), t90) == "10.0k"  # one seed: resampling gives it back, no interval
     cell = t90.cell("t", "m")
     assert cell.value == 30.0 and (cell.ci.low, cell.ci.high) == (10.0, 30.0)
     assert cell_text(cell, t90) == "30.0k [10.0k, 30.0k]"

@@ -9,7 +9,8 @@ import pytest
 
 from md_bench.analysis.align import bin_points
 from md_bench.analysis.commands import register
-from md_bench.analysis.sources import Label, load_curves, load_sources
+from md_bench.analysis.labels import Label
+from md_bench.analysis.sources import load_curves, load_sources
 from md_bench.errors import UserError
 
 
