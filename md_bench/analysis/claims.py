@@ -86,21 +86,22 @@ def _mean(values: list[float]) -> float | None:
 
 
 def _speed_formulas(thr: Table, ref: str, md: list[str], budget: float | None) -> dict[str, list[Formula]]:
+    nm = thr.names
     steps = {m: thr.values(m) for m in [ref, *md]}
     n_all = len(thr.tasks)
     out: dict[str, list[Formula]] = {"md": [], "ref": [], "ratio": [], "max": []}
     ref_all = list(steps[ref].values())
     out["ref"].append(
-        Formula(f"mean of {ref}'s steps over the {len(ref_all)} tasks it reaches", _mean(ref_all))
+        Formula(f"mean of {nm(ref)}'s steps over the {len(ref_all)} tasks it reaches", _mean(ref_all))
     )
     for v in md:
         mine = steps[v]
         common = [t for t in mine if t in steps[ref]]
         na = sorted(set(thr.tasks) - set(mine))
-        na_text = f"; N/A on {', '.join(na)}" if na else ""
+        na_text = f"; N/A on {', '.join(task_label(t) for t in na)}" if na else ""
         out["md"].append(
             Formula(
-                f"mean of {v}'s steps over the {len(mine)} of {n_all} tasks it reaches "
+                f"mean of {nm(v)}'s steps over the {len(mine)} of {n_all} tasks it reaches "
                 f"(N/A excluded{na_text})",
                 _mean(list(mine.values())),
             )
@@ -109,7 +110,7 @@ def _speed_formulas(thr: Table, ref: str, md: list[str], budget: float | None) -
             at_budget = [mine.get(t, budget) for t in thr.tasks]
             out["md"].append(
                 Formula(
-                    f"mean of {v}'s steps over all {n_all} tasks, N/A counted at {budget:g}k",
+                    f"mean of {nm(v)}'s steps over all {n_all} tasks, N/A counted at {budget:g}k",
                     _mean(at_budget),
                 )
             )
@@ -117,7 +118,8 @@ def _speed_formulas(thr: Table, ref: str, md: list[str], budget: float | None) -
         mine_c = [mine[t] for t in common]
         out["ref"].append(
             Formula(
-                f"mean of {ref}'s steps over the {len(common)} tasks where {v} also reaches the threshold",
+                f"mean of {nm(ref)}'s steps over the {len(common)} tasks where {nm(v)} also reaches the "
+                "threshold",
                 _mean(ref_c),
             )
         )
@@ -126,25 +128,29 @@ def _speed_formulas(thr: Table, ref: str, md: list[str], budget: float | None) -
         ratios = np.asarray(ref_c) / np.asarray(mine_c)
         out["ratio"] += [
             Formula(
-                f"ratio of mean steps, mean({ref}) / mean({v}), over the {len(common)} tasks both reach",
+                f"ratio of mean steps, mean({nm(ref)}) / mean({nm(v)}), over the {len(common)} tasks both "
+                "reach",
                 float(np.mean(ref_c) / np.mean(mine_c)),
             ),
             Formula(
-                f"mean over the {len(common)} tasks both reach of {ref}/{v} step ratios", float(ratios.mean())
+                f"mean over the {len(common)} tasks both reach of {nm(ref)}/{nm(v)} step ratios",
+                float(ratios.mean()),
             ),
             Formula(
-                f"geometric mean over the {len(common)} tasks both reach of {ref}/{v} step ratios",
+                f"geometric mean over the {len(common)} tasks both reach of {nm(ref)}/{nm(v)} step ratios",
                 float(np.exp(np.log(ratios).mean())),
             ),
             Formula(
-                f"mean of {ref}'s steps over all tasks it reaches / mean of {v}'s over all it reaches",
+                f"mean of {nm(ref)}'s steps over all tasks it reaches / mean of {nm(v)}'s over all it "
+                "reaches",
                 float(np.mean(ref_all) / np.mean(list(mine.values()))),
             ),
         ]
         best = int(ratios.argmax())
         out["max"].append(
             Formula(
-                f"largest per-task ratio {ref}/{v} ({common[best]}: {ref_c[best]:g}k / {mine_c[best]:g}k)",
+                f"largest per-task ratio {nm(ref)}/{nm(v)} ({task_label(common[best])}: "
+                f"{ref_c[best]:g}k / {mine_c[best]:g}k)",
                 float(ratios[best]),
             )
         )
@@ -152,24 +158,28 @@ def _speed_formulas(thr: Table, ref: str, md: list[str], budget: float | None) -
 
 
 def _return_formulas(perf: Table, method: str) -> list[Formula]:
+    nm = perf.names
     values = list(perf.values(method).values())
     if not values:
-        return [Formula(f"mean of {method}'s per-task final returns", None)]
+        return [Formula(f"mean of {nm(method)}'s per-task final returns", None)]
     return [
         Formula(
-            f"mean of {method}'s final returns over the {len(values)} tasks (the table's rows)",
+            f"mean of {nm(method)}'s final returns over the {len(values)} tasks (the table's rows)",
             float(np.mean(values)),
         ),
-        Formula(f"median of {method}'s final returns over the {len(values)} tasks", float(np.median(values))),
+        Formula(
+            f"median of {nm(method)}'s final returns over the {len(values)} tasks", float(np.median(values))
+        ),
     ]
 
 
 def _gain_formulas(perf: Table, task: str, ref: str, md: list[str]) -> list[Formula]:
+    nm = perf.names
     out = []
     for v in md:
         a, b = perf.cell(task, v), perf.cell(task, ref)
         value = 100.0 * (a.value / b.value - 1.0) if a.ok and b.ok else None
-        text = f"100 x ({v} / {ref} - 1) on {task}" + (
+        text = f"100 x ({nm(v)} / {nm(ref)} - 1) on {task_label(task)}" + (
             f" ({a.value:g} / {b.value:g})" if value is not None else ""
         )
         out.append(Formula(text, value))
@@ -184,6 +194,7 @@ def check_claims(
     printed_avg: dict[str, float] | None = None,
 ) -> list[ClaimCheck]:
     """Recompute the paper's eight headline numbers from a performance table and a 90% threshold table."""
+    nm = perf.names
     md = _md_variants(perf.methods)
     speed = (
         _speed_formulas(thr90, reference, md, budget_k)
@@ -235,7 +246,7 @@ def check_claims(
             1,
             "",
             tuple(md_return),
-            Formula(f"the printed AVG. Score of {first_md}", printed[first_md])
+            Formula(f"the printed AVG. Score of {nm(first_md)}", printed[first_md])
             if first_md in printed
             else None,
         ),
@@ -246,7 +257,7 @@ def check_claims(
             1,
             "",
             tuple(_return_formulas(perf, reference)),
-            Formula(f"the printed AVG. Score of {reference}", printed[reference])
+            Formula(f"the printed AVG. Score of {nm(reference)}", printed[reference])
             if reference in printed
             else None,
         ),

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from md_bench.analysis.labels import task_label
 from md_bench.analysis.stats import Interval, percentile_interval
 from md_bench.analysis.tables import Cell, Table
 from md_bench.errors import UserError
@@ -103,7 +104,7 @@ def speedup_table(
                 ratio_ci = percentile_interval(ref_b.mean(axis=0) / mine_b.mean(axis=0), confidence, hits)
         mean_row[m] = Cell(value=float(ratios.mean()), note=n, ci=mean_ci)
         ratio_row[m] = Cell(value=float(np.mean(ref) / np.mean(mine)), note=n, ci=ratio_ci)
-        max_row[m] = Cell(value=float(ratios.max()), note=tasks[int(ratios.argmax())])
+        max_row[m] = Cell(value=float(ratios.max()), note=task_label(tasks[int(ratios.argmax())]))
     na_text = (
         "N/A excluded: a task where either method never reaches the threshold is left out of that "
         "method's averages"

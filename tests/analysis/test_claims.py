@@ -64,9 +64,11 @@ def test_a_number_only_in_the_printed_row_is_reported_as_such():
     text = "\n".join(next(c for c in checks if c.claimed == 831.1).lines())
     assert (
         "NOT REPRODUCED by a mean or median over all tasks of the per-task numbers; it equals the printed "
-        "AVG. Score of md_h15" in text
+        "AVG. Score of Mind Dreamer 15 Horizon" in text
     )
-    assert "mean of md_h15's final returns over the 3 tasks (the table's rows): 800.0" in text
+    assert "mean of Mind Dreamer 15 Horizon's final returns over the 3 tasks (the table's rows): 800.0" in (
+        text
+    )
 
 
 def _plain(tex: str) -> str:

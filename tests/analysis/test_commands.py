@@ -110,7 +110,8 @@ def test_tables_claims_on_the_paper(tmp_path, capsys):
     assert "6 of 8 claims reproduced" in text
     assert text.count("MATCHES") == 6 and text.count("NOT REPRODUCED") == 2
     assert (
-        "formula: ratio of mean steps, mean(dreamerv3) / mean(md_h15), over the 19 tasks both reach" in text
+        "formula: ratio of mean steps, mean(Dreamer V3) / mean(Mind Dreamer 15 Horizon), over the 19 tasks "
+        "both reach" in text
     )
     assert "6 of 8 claims reproduced" in capsys.readouterr().out
 

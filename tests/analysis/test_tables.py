@@ -103,7 +103,7 @@ def test_speedups_exclude_na_or_count_it_at_the_budget():
     assert rows["Ratio of mean steps"]["md"].value == pytest.approx(
         200 / 75
     )  # mean(100, 300) / mean(50, 100)
-    assert rows["Max ratio"]["md"].value == 3.0 and rows["Max ratio"]["md"].note == "t2"
+    assert rows["Max ratio"]["md"].value == 3.0 and rows["Max ratio"]["md"].note == "T2"
     assert rows["Mean of ratios"]["md"].note == "2/3"
     assert any("N/A excluded" in line for line in ex.footer)
     bud = speedup_table(thr, "dreamerv3", "budget", {"t1": 1000.0, "t2": 1000.0, "t3": 800.0})
