@@ -101,20 +101,20 @@ def compute_landscape(run_dir: Path, grid: int = GRID, settle: int = SETTLE) -> 
 
     import md_envs
     from md_bench import agents
-    from md_bench.training.checkpoint import find_checkpoint
+    from md_bench.training.checkpoint import read_checkpoint
     from md_bench.training.config import ExperimentConfig
     from md_bench.training.run_dir import RunDir
 
     run = RunDir(Path(run_dir))
-    found = find_checkpoint(run, map_location="cpu")
-    if found is None:
+    if not run.checkpoint.exists():  # a done run's checkpoint/ is its final one
         return None
+    ckpt = read_checkpoint(run.checkpoint, map_location="cpu")
     cfg = ExperimentConfig.from_dict(run.read_meta()["config"])
     env = md_envs.make(cfg.env.task, obs_type=cfg.env.obs or None)
     geometry = env.unwrapped.geometry
     agent_cls, _ = agents.get(cfg.algo)
     agent = agent_cls(cfg.agent, env.observation_space, env.action_space, "cpu")
-    agent.load_state_dict(found.checkpoint["agent"])
+    agent.load_state_dict(ckpt["agent"])
     agent.eval()
     half = geometry.wall_radii[-1]
     xs = ys = np.linspace(-half, half, grid)
@@ -136,7 +136,7 @@ def compute_landscape(run_dir: Path, grid: int = GRID, settle: int = SETTLE) -> 
     env.close()
     shaped = {name: value.cpu().numpy().reshape(grid, grid).astype(np.float32)
               for name, value in maps.items()}
-    return Landscape(cfg.algo, found.env_steps, xs, ys, shaped,
+    return Landscape(cfg.algo, int(ckpt["state"]["counters"]["env_steps"]), xs, ys, shaped,
                      anchors if hasattr(agent, "score") else np.zeros((0, 2)))
 
 
