@@ -1,7 +1,8 @@
 """The ``md-bench`` command: parses arguments and calls library functions, nothing more.
 
-User mistakes (``UserError``, unknown env names) print one line and exit with code 2; a run that fails
-(e.g. on a non-finite loss) prints one line and exits with code 1.
+User mistakes and damaged files (``UserError``, unknown env names) print one line and exit with code 2; a
+run that fails (e.g. on a non-finite loss) prints one line and exits with code 1; a run stopped by a signal
+(SIGTERM, Ctrl-C) after writing its checkpoint exits with ``EXIT_STOPPED`` (75), as a sweep does.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from md_bench import __version__
-from md_bench.errors import UserError
+from md_bench.errors import EXIT_DONE, EXIT_FAILED, EXIT_STOPPED, EXIT_USER_ERROR, UserError
 
 __all__ = ["main"]
 
@@ -39,12 +40,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from md_bench.launch.plugins import load_plugins
     from md_bench.training import RunFailed, default_run_dir, train
     from md_bench.training.config import resolve_config
+    from md_bench.training.loop import preflight
 
     load_plugins()
     flags = {"run.steps": args.steps, "run.device": args.device, "env.obs": args.obs}
     flags["run.wandb"] = "true" if args.wandb else None
     overrides = [f"{k}={v}" for k, v in flags.items() if v is not None] + list(args.set or [])
     if launch.is_sweep(args):
+        if args.restart:
+            raise UserError("--restart starts one run over (give --seed or --out, not a sweep); "
+                            "the sweep's dry run prints each run's own command")
         return launch.run_sweep(args, overrides)
     if args.seed is not None:
         overrides.append(f"run.seed={args.seed}")
@@ -52,17 +57,22 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.dry_run:
         print(json.dumps(cfg.to_dict(), indent=2))
         return 0
+    preflight(cfg)  # a bad value or a missing device fails here, before the run directory exists
     out = Path(args.out) if args.out else default_run_dir(cfg)
     try:
-        with RunLock(out):
-            result = train(cfg, out)
+        with RunLock(out):  # a start that fails before run.json exists removes what the lock made
+            result = train(cfg, out, restart=args.restart)
     except RunFailed as error:
         print(f"md-bench: run failed: {error}", file=sys.stderr)
-        return 1
+        return EXIT_FAILED
+    except KeyboardInterrupt:  # a second Ctrl-C: the last periodic checkpoint is whole (atomic renames)
+        print(f"md-bench: interrupted; {out} resumes from its last checkpoint when rerun", file=sys.stderr)
+        return EXIT_STOPPED
     last = "-" if result.last_eval is None else f"{result.last_eval:.1f}"
     note = f" ({result.message})" if result.message else ""
-    print(f"{result.status}: {result.path} at {result.env_steps} env steps, last eval return {last}{note}")
-    return 0
+    word = "stopped" if result.status == "running" else result.status
+    print(f"{word}: {result.path} at {result.env_steps} env steps, last eval return {last}{note}")
+    return EXIT_DONE if result.status == "done" else EXIT_STOPPED
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
@@ -115,6 +125,8 @@ def _parser() -> argparse.ArgumentParser:
         help="config overrides, e.g. --set agent.horizon=10 run.train_ratio=256",
     )
     run.add_argument("--dry-run", action="store_true", help="print the resolved config and exit")
+    run.add_argument("--restart", action="store_true",
+                     help="start the run over from step 0; its old files move to <out>/restarted-<time>/")
     run.add_argument("--wandb", action="store_true", help="also log to Weights & Biases (needs wandb)")
     run.set_defaults(func=_cmd_run)
 
@@ -150,7 +162,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except (UserError, md_envs.UnknownEnvError) as error:
         print(f"md-bench: error: {error}", file=sys.stderr)
-        return 2
+        return EXIT_USER_ERROR
 
 
 if __name__ == "__main__":

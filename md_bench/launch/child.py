@@ -20,14 +20,42 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from md_bench.errors import DamagedFile
 from md_bench.launch import worker
 from md_bench.launch.plan import RunSpec, checkpoint_steps
-from md_bench.training.run_dir import RunDir
+from md_bench.training.run_dir import LAUNCH_LOG, RunDir
 
-__all__ = ["LAUNCH_LOG", "ChildRun", "Outcome", "job_env", "read_outcome", "worker_command"]
+__all__ = [
+    "LAUNCH_LOG",
+    "THREAD_VARS",
+    "ChildRun",
+    "Outcome",
+    "job_env",
+    "read_outcome",
+    "set_threads",
+    "thread_count",
+    "worker_command",
+]
 
-LAUNCH_LOG = "launch.log"
 _PR_SET_PDEATHSIG = 1
+THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def thread_count(share: int, environ: dict[str, str] | None = None) -> int:
+    """Threads per run: what the user set in ``OMP_NUM_THREADS`` (or ``MKL_NUM_THREADS``), else ``share``."""
+    env = os.environ if environ is None else environ
+    for var in THREAD_VARS:
+        text = env.get(var, "").strip()
+        if text.isdigit() and int(text) >= 1:
+            return int(text)
+    return max(1, share)
+
+
+def set_threads(env: dict[str, str], share: int) -> None:
+    """Give both thread variables one value: the user's own setting wins over the launcher's ``share``."""
+    threads = str(thread_count(share, env))
+    for var in THREAD_VARS:
+        env.setdefault(var, threads)
 
 
 @dataclass(frozen=True)
@@ -84,7 +112,10 @@ _EXITS = {
 def read_outcome(spec: RunSpec, exit_code: int | None) -> Outcome:
     """Classify an ended attempt by the worker's exit code and what run.json now says."""
     run = RunDir(spec.out)
-    meta = run.read_meta() if run.exists() else {}
+    try:
+        meta = run.read_meta() if run.exists() else {}
+    except DamagedFile:  # the worker said what is wrong on its last line, which becomes the message
+        meta = {}
     if exit_code in _EXITS:
         state, message = _EXITS[exit_code]
     elif exit_code is not None and exit_code < 0:
@@ -111,8 +142,7 @@ def job_env(cpus: int, cpu_only: bool, base: dict[str, str] | None = None) -> di
     first = env.get("CUDA_VISIBLE_DEVICES", "").split(",")[0].strip()
     if first.isdigit():
         env.setdefault("MUJOCO_EGL_DEVICE_ID", first)
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        env.setdefault(var, str(max(1, cpus)))
+    set_threads(env, cpus)
     env["PYTHONUNBUFFERED"] = "1"
     return env
 

@@ -14,7 +14,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from md_bench.errors import UserError
+from md_bench.errors import EXIT_STOPPED, EXIT_USER_ERROR, UserError
 from md_bench.launch.plan import (
     PlannedRun,
     RunSpec,
@@ -30,7 +30,7 @@ from md_bench.launch.plugins import load_plugins
 __all__ = ["add_sweep_arguments", "is_sweep", "plan_sweep", "register", "run_sweep"]
 
 DEFAULT_RESULTS = "results/runs"
-EXIT_INTERRUPTED = 130
+EXIT_INTERRUPTED = EXIT_STOPPED  # Ctrl-C or SIGTERM: runs checkpointed; rerun to resume (as md-bench run)
 
 
 def add_sweep_arguments(run_parser: argparse.ArgumentParser) -> None:
@@ -162,6 +162,7 @@ def _finish(specs: list[RunSpec], retry_failed: bool, interrupted: bool) -> int:
 
 
 def _run_local(args: argparse.Namespace, planned: list[PlannedRun], overrides: list[str]) -> bool:
+    from md_bench.launch.child import thread_count
     from md_bench.launch.local import make_slots, run_local, usable_cores, visible_gpus
 
     gpus_per_run = args.gpus_per_run
@@ -171,7 +172,8 @@ def _run_local(args: argparse.Namespace, planned: list[PlannedRun], overrides: l
         gpus_per_run = 1.0 if gpus else 0.0
     slots = make_slots(gpus, gpus_per_run, args.jobs, usable_cores(), args.cpus_per_run)
     where = f"on GPUs {','.join(gpus)} ({gpus_per_run:g} per run)" if gpus_per_run else "on CPU"
-    print(f"local: {len(slots)} runs at a time {where}, {slots[0].threads} threads each; "
+    threads = thread_count(slots[0].threads)  # the user's OMP_NUM_THREADS wins
+    print(f"local: {len(slots)} runs at a time {where}, {threads} thread{'s' if threads > 1 else ''} each; "
           "Ctrl-C makes every run checkpoint and stop")
     _, interrupted = run_local(planned, slots, args.retry_failed)
     return interrupted
@@ -252,8 +254,12 @@ def _cmd_status(args: argparse.Namespace) -> int:
     from md_bench.launch.status import collect_status, format_status
 
     root = Path(args.results)
-    print(format_status(collect_status(root), root))
-    return 0
+    rows = collect_status(root)
+    print(format_status(rows, root))
+    for row in rows:  # after the table, on stderr: what to restore (the exit code says something is wrong)
+        if row.state == "corrupt":
+            print(f"md-bench: error: {row.error}", file=sys.stderr)
+    return EXIT_USER_ERROR if any(row.state == "corrupt" for row in rows) else 0
 
 
 def register(subparsers: Any) -> None:

@@ -2,10 +2,11 @@
 
 Every run gets its own process and its own ``CUDA_VISIBLE_DEVICES`` and ``MUJOCO_EGL_DEVICE_ID`` (one GPU
 per run by default; ``--gpus-per-run 0.5`` packs two runs on each GPU) and a fair share of the cores
-(``OMP_NUM_THREADS`` unless already set). Ctrl-C or SIGTERM asks every run to checkpoint and stop; a second
-Ctrl-C kills them. A run found held by another process (another sweep, or a worker of a killed sweep still
-writing its checkpoint) is waited for, never started twice: when its lock frees, it is run here if it is
-not finished.
+(``OMP_NUM_THREADS`` and ``MKL_NUM_THREADS``; a value the user set wins for both). Ctrl-C or SIGTERM asks
+every run to checkpoint and stop; a second Ctrl-C kills them. A run found held by another process (another
+sweep, or a worker of a killed sweep still writing its checkpoint) is set aside and never started twice:
+the sweep first runs everything else it can, then waits for the held runs and, when a lock frees, runs the
+run here if it is not finished. So N sweeps on one results directory share out its runs.
 """
 
 from __future__ import annotations
@@ -18,14 +19,12 @@ from dataclasses import dataclass
 from typing import Any
 
 from md_bench.errors import UserError
-from md_bench.launch.child import ChildRun, Outcome
+from md_bench.launch.child import ChildRun, Outcome, set_threads
 from md_bench.launch.interrupts import Interrupts
 from md_bench.launch.lock import holder
 from md_bench.launch.plan import PlannedRun, RunSpec, classify
 
 __all__ = ["Slot", "child_env", "make_slots", "run_local", "usable_cores", "visible_gpus"]
-
-THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 @dataclass(frozen=True)
@@ -121,8 +120,7 @@ def child_env(slot: Slot, base: dict[str, str] | None = None) -> dict[str, str]:
         env["MUJOCO_EGL_DEVICE_ID"] = slot.gpus[0]
     else:
         env.pop("MUJOCO_EGL_DEVICE_ID", None)
-    for var in THREAD_VARS:
-        env.setdefault(var, str(slot.threads))
+    set_threads(env, slot.threads)
     env["PYTHONUNBUFFERED"] = "1"
     return env
 
@@ -178,7 +176,13 @@ def run_local(planned: list[PlannedRun], slots: list[Slot], retry_failed: bool =
                     for child in active.values():
                         child.kill()
             while free and queue and not interrupts.count:
-                slot, spec = free.pop(0), queue.popleft()
+                spec = queue.popleft()
+                found = holder(spec.out)
+                if found is not None:  # taken by another sweep since planning: on to the next run
+                    waiting.append(spec)
+                    say(f"{spec.key} is held by {found.describe()}; running others first")
+                    continue
+                slot = free.pop(0)
                 child = ChildRun(spec, child_env(slot)).start()
                 active[slot.index] = child
                 say(f"{tally.counts(len(active))} started {spec.key} on {slot.describe()} (pid {child.pid})")
@@ -200,9 +204,14 @@ def run_local(planned: list[PlannedRun], slots: list[Slot], retry_failed: bool =
                     if holder(spec.out) is not None:
                         continue
                     waiting.remove(spec)
-                    again = classify(spec, retry_failed)
+                    try:
+                        again = classify(spec, retry_failed)
+                    except UserError as error:  # left damaged by the other process: report, go on
+                        damaged = Outcome(spec.key, "user_error", None, 0, spec.budget, message=str(error))
+                        tally.record(damaged, len(active))
+                        continue
                     if again.to_launch:
-                        queue.appendleft(spec)
+                        queue.append(spec)  # behind the runs nobody holds
                         continue
                     why = "finished by another process" if again.state == "done" else again.error or ""
                     outcome = Outcome(spec.key, again.state, None, again.env_steps, spec.budget, message=why)

@@ -12,8 +12,9 @@ younger than ``stale_s`` counts as held even when ``flock`` succeeds; a holder o
 stops beating and its claim goes stale after ``stale_s``. (Two hosts that claim the same free run within
 the same instant on such a mount can still both win; keep one sweep per results directory there.)
 
-The lock file is never deleted: deleting it would let a second process lock a new file of the same name
-while a third still holds the old one.
+The lock file is deleted only by a holder whose run never started (``discard``: a start that failed
+leaves no phantom directory). A process that locked the file just as it was deleted finds, after locking,
+that the path no longer names the file it holds, and tries again; so two processes never both hold a run.
 """
 
 from __future__ import annotations
@@ -31,12 +32,10 @@ from pathlib import Path
 from typing import Any
 
 from md_bench.errors import UserError
-from md_bench.training.run_dir import atomic_write_text
+from md_bench.training.run_dir import LOCK_FILE, LOCK_INFO, RunDir, atomic_write_text
 
 __all__ = ["LOCK_FILE", "LOCK_INFO", "Holder", "RunLock", "RunLocked", "holder"]
 
-LOCK_FILE = "lock"
-LOCK_INFO = "lock.json"
 HEARTBEAT_S = 30.0
 STALE_S = 300.0
 
@@ -122,6 +121,7 @@ class RunLock:
         self._since = 0.0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._created: list[Path] = []  # directories acquire made, deepest first (discard removes them)
 
     @property
     def held(self) -> bool:
@@ -129,11 +129,15 @@ class RunLock:
         return self._fd is not None
 
     def acquire(self) -> bool:
-        """Take the lock if no live process holds it; False (and nothing changed) otherwise."""
-        self.run_dir.mkdir(parents=True, exist_ok=True)
+        """Take the lock if no live process holds it; False otherwise (only the lock file is created)."""
+        missing = [d for d in (self.run_dir, *self.run_dir.parents) if not d.exists()]
         deadline = time.monotonic() + self.patience_s
         while True:
-            fd = os.open(self.run_dir / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            try:
+                fd = os.open(self.run_dir / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+            except FileNotFoundError:  # another holder's discard removed the directory just now
+                continue
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
@@ -146,7 +150,11 @@ class RunLock:
                 if error.errno not in (errno.ENOLCK, errno.EOPNOTSUPP, errno.EINVAL):
                     os.close(fd)
                     raise
+            if not _still_named(fd, self.run_dir / LOCK_FILE):  # discarded by its holder meanwhile
+                os.close(fd)
+                continue
             break
+        self._created = missing
         if _remote_claim(_read_info(self.run_dir), self.stale_s, time.time()) is not None:
             os.close(fd)
             return False
@@ -188,6 +196,27 @@ class RunLock:
             os.close(self._fd)
             self._fd = None
 
+    def discard(self) -> None:
+        """Release, deleting the lock files and the directories ``acquire`` made if nothing else is there.
+
+        For a start that failed before the run wrote anything, so that no phantom run directory is left.
+        """
+        if self._fd is None:
+            return
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+        for name in (LOCK_INFO, LOCK_FILE):  # deleted while still held: see _still_named
+            (self.run_dir / name).unlink(missing_ok=True)
+        fcntl.flock(self._fd, fcntl.LOCK_UN)
+        os.close(self._fd)
+        self._fd = None
+        for folder in self._created:
+            try:
+                folder.rmdir()
+            except OSError:  # not empty (a sweep's launch.log, another run): keep it and what is above
+                break
+
     def __enter__(self) -> RunLock:
         if not self.held and not self.acquire():
             found = holder(self.run_dir, self.stale_s)
@@ -195,5 +224,16 @@ class RunLock:
             raise RunLocked(f"{self.run_dir} is being trained by {who}; wait for it, or use another --out")
         return self
 
-    def __exit__(self, *exc: Any) -> None:
-        self.release()
+    def __exit__(self, exc_type: Any, *exc: Any) -> None:
+        if exc_type is not None and not RunDir(self.run_dir).exists():
+            self.discard()  # the run never started: leave nothing behind
+        else:
+            self.release()
+
+
+def _still_named(fd: int, path: Path) -> bool:
+    """Whether ``path`` is still the file open as ``fd`` (not deleted, not replaced)."""
+    try:
+        return os.stat(path).st_ino == os.fstat(fd).st_ino
+    except FileNotFoundError:
+        return False

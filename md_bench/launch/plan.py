@@ -164,13 +164,7 @@ def expand(algos: list[str], tasks: list[str], seeds: list[int], preset: str, ov
 
 def checkpoint_steps(run_dir: Path) -> int:
     """Env steps of the run's newest complete checkpoint (what a resume starts from); 0 without one."""
-    for name in ("checkpoint", "checkpoint.old"):
-        try:
-            state = json.loads((Path(run_dir) / name / "state.json").read_text())
-            return int(state["counters"]["env_steps"])
-        except (OSError, ValueError, KeyError, TypeError):
-            continue
-    return 0
+    return RunDir(run_dir).checkpoint_steps()
 
 
 def _check_same_config(spec: RunSpec, meta: dict[str, Any]) -> None:
@@ -190,6 +184,7 @@ def classify(spec: RunSpec, retry_failed: bool = False) -> PlannedRun:
     status = meta.get("status")
     if status == "done":
         return PlannedRun(spec, "done", int(meta.get("env_steps", spec.budget)))
+    run.check_checkpoint(meta)  # steps recorded but no checkpoint: refused, never restarted from 0
     if status == "failed":
         return PlannedRun(spec, "retry" if retry_failed else "failed", checkpoint_steps(spec.out),
                           error=meta.get("error"))

@@ -1,32 +1,34 @@
 """``md-bench status``: every run under a results directory, how far it got, and what state it is in.
 
-States: ``running`` (a live process holds its lock), ``done``, ``failed`` (run.json says why), ``pending``
-(planned by a sweep but not started, or started and not finished with nobody holding it: the next sweep
-resumes it from its checkpoint). Runs a sweep planned that have no directory yet come from the sweep's
-record in ``<results>/.sweeps/``.
+States: ``running`` (a live process holds its lock; its env steps are the latest logged step),
+``done``, ``failed`` (run.json says why), ``pending`` (planned by a sweep but not started, or started and
+not finished with nobody holding it: the next sweep resumes it from its checkpoint), ``corrupt`` (run.json
+does not read, or it records a checkpoint that is not there; left out of the totals, and the command
+exits with code 2 after naming the file). Runs a sweep planned that have no directory yet come from the
+sweep's record in ``<results>/.sweeps/``.
 """
 
 from __future__ import annotations
 
 import csv
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from md_bench.errors import UserError
+from md_bench.errors import DamagedFile, UserError
 from md_bench.launch.lock import holder
-from md_bench.launch.plan import checkpoint_steps, read_manifests
+from md_bench.launch.plan import read_manifests
+from md_bench.training.run_dir import LOCK_FILE, RESTART_PREFIX, RunDir
 
 __all__ = ["RunStatus", "collect_status", "format_status"]
 
-STATES = ("done", "running", "pending", "failed")
+STATES = ("done", "running", "pending", "failed", "corrupt")
 _NOTE_WIDTH = 60
 
 
 @dataclass(frozen=True)
 class RunStatus:
-    """One row of the status table."""
+    """One row of the status table (``error``: the full one-line error of a corrupt run)."""
 
     suite: str
     algo: str
@@ -37,6 +39,7 @@ class RunStatus:
     last_eval: float | None
     state: str
     note: str = ""
+    error: str = ""
 
 
 def _last_eval(run_dir: Path) -> tuple[int, float | None]:
@@ -44,40 +47,59 @@ def _last_eval(run_dir: Path) -> tuple[int, float | None]:
         with open(run_dir / "eval.csv", newline="") as handle:
             rows = list(csv.DictReader(handle))
         return int(rows[-1]["step"]), float(rows[-1]["return"])
-    except (OSError, IndexError, KeyError, ValueError):
+    except (OSError, IndexError, KeyError, ValueError, TypeError):
         return 0, None
 
 
-def _read_meta(run_dir: Path) -> dict[str, Any]:
+def _int(value: Any) -> int:
     try:
-        return json.loads((run_dir / "run.json").read_text())
-    except (OSError, ValueError):
-        return {}
+        return int(value or 0)
+    except (TypeError, ValueError):
+        return 0
 
 
-def _one(run_dir: Path, root: Path, planned: dict[str, Any] | None) -> RunStatus:
-    meta = _read_meta(run_dir)
+def _one(run_dir: Path, root: Path, planned: dict[str, Any] | None) -> RunStatus | None:
+    run = RunDir(run_dir)
+    found = holder(run_dir)
+    if not run.exists() and found is None and planned is None:
+        return None  # a lock left by a start that never began, outside any sweep: not a run
+    meta: dict[str, Any] = {}
+    damage: DamagedFile | None = None
+    if run.exists():
+        try:
+            meta = run.read_meta()
+            if meta.get("status") != "done":  # a finished run needs no checkpoint (deleting it saves disk)
+                run.check_checkpoint(meta)
+        except DamagedFile as error:
+            damage = error
     parts = run_dir.relative_to(root).parts
     guess = dict(zip(("suite", "algo", "task"), parts[-4:-1], strict=True)) if len(parts) >= 4 else {}
     recorded = {k: meta[k] for k in ("suite", "algo", "task", "seed") if k in meta}
     info = {**guess, **(planned or {}), **recorded}
-    seed = int(info.get("seed", parts[-1].removeprefix("seed_") if parts[-1].startswith("seed_") else -1))
-    budget = int(meta.get("budget") or (planned or {}).get("budget") or 0)
+    seed = _int(info.get("seed", parts[-1].removeprefix("seed_") if parts[-1].startswith("seed_") else -1))
+    budget = _int(meta.get("budget") or (planned or {}).get("budget"))
     eval_step, last_eval = _last_eval(run_dir)
-    found = holder(run_dir)
     status = meta.get("status")
-    if found is not None:
-        steps = max(eval_step, checkpoint_steps(run_dir), int(meta.get("env_steps") or 0))
+    error = ""
+    if damage is not None:
+        steps = run.checkpoint_steps()
+        state, note, error = "corrupt", f"{damage.path.name}: {damage.problem}", str(damage)
+    elif found is not None:
+        steps = max(run.last_logged_step(), eval_step, run.checkpoint_steps(), _int(meta.get("env_steps")))
         state, note = "running", f"on {found.describe()}"
     elif status == "done":
-        state, steps, note = "done", int(meta.get("env_steps") or budget), ""
+        state, steps, note = "done", _int(meta.get("env_steps") or budget), ""
     elif status == "failed":
-        state, steps, note = "failed", checkpoint_steps(run_dir), str(meta.get("error") or "")
+        state, steps, note = "failed", run.checkpoint_steps(), str(meta.get("error") or "")
     else:
-        steps = checkpoint_steps(run_dir)
+        steps = run.checkpoint_steps()
         state, note = "pending", (f"resumes from {steps} env steps" if meta else "not started")
     names = [str(info.get(k, "?")) for k in ("suite", "algo", "task")]
-    return RunStatus(*names, seed, steps, budget, last_eval, state, note)
+    return RunStatus(*names, seed, steps, budget, last_eval, state, note, error)
+
+
+def _archived(path: Path, root: Path) -> bool:
+    return any(part.startswith(RESTART_PREFIX) for part in path.relative_to(root).parts)
 
 
 def collect_status(root: Path) -> list[RunStatus]:
@@ -87,15 +109,15 @@ def collect_status(root: Path) -> list[RunStatus]:
         raise UserError(f"results directory {str(root)!r} does not exist; give the --results of a sweep "
                         "(default results/runs)")
     planned = {run["dir"]: run for run in read_manifests(root)}
-    dirs = {p.parent for p in root.rglob("run.json")} | {p.parent for p in root.rglob("lock")}
-    dirs = {d for d in dirs if d != root}
+    dirs = {p.parent for p in root.rglob("run.json")} | {p.parent for p in root.rglob(LOCK_FILE)}
+    dirs = {d for d in dirs if d != root and not _archived(d, root)}
     rows = [_one(d, root, planned.get(str(d.relative_to(root)))) for d in dirs]
     seen = {str(d.relative_to(root)) for d in dirs}
     for rel, run in planned.items():
         if rel not in seen:
             rows.append(RunStatus(run["suite"], run["algo"], run["task"], int(run["seed"]), 0,
                                   int(run["budget"]), None, "pending", "not started"))
-    return sorted(rows, key=lambda r: (r.suite, r.algo, r.task, r.seed))
+    return sorted((r for r in rows if r is not None), key=lambda r: (r.suite, r.algo, r.task, r.seed))
 
 
 def _table(header: list[str], rows: list[list[str]], right: set[int]) -> list[str]:
@@ -125,7 +147,8 @@ def format_status(rows: list[RunStatus], root: Path) -> str:
     right = {len(lead) + 2, len(lead) + 3, len(lead) + 4}
     lines = _table(header, body, right)
     counts = {state: sum(r.state == state for r in rows) for state in STATES}
-    done_steps, all_steps = sum(r.env_steps for r in rows), sum(r.budget for r in rows)
+    counted = [r for r in rows if r.state != "corrupt"]  # their files do not say how far they got
+    done_steps, all_steps = sum(r.env_steps for r in counted), sum(r.budget for r in counted)
     share = f" ({100 * done_steps / all_steps:.0f}%)" if all_steps else ""
     states = ", ".join(f"{counts[s]} {s}" for s in STATES if counts[s])
     lines += ["", f"totals: {len(rows)} runs: {states}; env steps {done_steps:,}/{all_steps:,}{share}"]

@@ -21,13 +21,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["EXIT_BUSY", "EXIT_DONE", "EXIT_FAILED", "EXIT_STOPPED", "EXIT_USER_ERROR", "main"]
+from md_bench.errors import EXIT_BUSY, EXIT_DONE, EXIT_FAILED, EXIT_STOPPED, EXIT_USER_ERROR, UserError
+from md_bench.training.run_dir import RunDir
 
-EXIT_DONE = 0  # the run is finished (now or before)
-EXIT_FAILED = 1  # the run failed and run.json says why (status failed)
-EXIT_USER_ERROR = 2  # a bad name or value; nothing was trained
-EXIT_BUSY = 73  # another live process holds the run's lock; nothing was done
-EXIT_STOPPED = 75  # stopped by a signal after writing a checkpoint; rerun to resume
+__all__ = ["EXIT_BUSY", "EXIT_DONE", "EXIT_FAILED", "EXIT_STOPPED", "EXIT_USER_ERROR", "main"]
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -48,40 +45,57 @@ def _usr2_as_sigterm(signum: int, frame: Any) -> None:
 
 def _mark_crashed(out: Path, error: BaseException) -> None:
     """An exception other than RunFailed also fails the run, so a sweep does not retry it on its own."""
-    from md_bench.training.run_dir import RunDir
-
     run = RunDir(out)
-    if not run.exists():
+    try:
+        meta = run.read_meta()
+    except (OSError, UserError):  # no run.json, or a damaged one: nothing to mark
         return
-    meta = run.read_meta()
     meta.update(status="failed", error=f"crashed: {type(error).__name__}: {error}".strip())
     run.write_meta(meta)
 
 
 def run(argv: Sequence[str]) -> int:
-    """Train one run under its lock; returns one of the ``EXIT_*`` codes."""
-    import md_envs
-    from md_bench.errors import UserError
+    """Train one run under its lock; returns one of the ``EXIT_*`` codes.
+
+    The lock is taken before torch is imported, so that of two sweeps reaching the same run at once, the
+    loser learns it within a fraction of a second and moves on to its other runs.
+    """
     from md_bench.launch.lock import RunLock, holder
-    from md_bench.launch.plugins import load_plugins
-    from md_bench.training import RunFailed, train
-    from md_bench.training.config import resolve_config
 
     args = _parser().parse_args(argv)
     out = Path(args.out)
-    try:
-        load_plugins()
-        cfg = resolve_config(args.algo, args.preset, args.env, [*args.set, f"run.seed={args.seed}"])
-    except (UserError, md_envs.UnknownEnvError) as error:
-        print(f"md-bench: error: {error}", file=sys.stderr)
-        return EXIT_USER_ERROR
     lock = RunLock(out)
     if not lock.acquire():
         found = holder(out)
         print(f"md-bench: {out} is held by {found.describe() if found else 'another process'}; not started",
               file=sys.stderr)
         return EXIT_BUSY
-    shown = ("CUDA_VISIBLE_DEVICES", "MUJOCO_EGL_DEVICE_ID", "OMP_NUM_THREADS")
+    started = RunDir(out).exists()
+    try:
+        code = _train_held(args, out)
+    finally:
+        if not started and not RunDir(out).exists():
+            lock.discard()  # nothing was trained: leave no phantom run behind
+        else:
+            lock.release()
+    return code
+
+
+def _train_held(args: argparse.Namespace, out: Path) -> int:
+    import md_envs
+    from md_bench.launch.plugins import load_plugins
+    from md_bench.training import RunFailed, train
+    from md_bench.training.config import resolve_config
+    from md_bench.training.loop import preflight
+
+    try:
+        load_plugins()
+        cfg = resolve_config(args.algo, args.preset, args.env, [*args.set, f"run.seed={args.seed}"])
+        preflight(cfg)
+    except (UserError, md_envs.UnknownEnvError) as error:
+        print(f"md-bench: error: {error}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    shown = ("CUDA_VISIBLE_DEVICES", "MUJOCO_EGL_DEVICE_ID", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
     env = " ".join(f"{k}={os.environ[k]}" for k in shown if k in os.environ)
     print(f"md-bench worker pid {os.getpid()}: {env}", flush=True)
     try:
@@ -96,8 +110,6 @@ def run(argv: Sequence[str]) -> int:
         traceback.print_exc()
         _mark_crashed(out, error)
         return EXIT_FAILED
-    finally:
-        lock.release()
     last = "-" if result.last_eval is None else f"{result.last_eval:.1f}"
     note = f" ({result.message})" if result.message else ""
     print(f"{result.status}: {result.path} at {result.env_steps} env steps, last eval return {last}{note}",

@@ -92,6 +92,12 @@ class ExperimentConfig:
         """Check invariants once, when the config is built, not deep inside training."""
         checks = [
             (self.run.steps > 0, "run.steps must be positive"),
+            (0 <= self.run.seed < 2**32, f"run.seed (--seed) must be in 0..2**32-1, got {self.run.seed}"),
+            (self.env.eval_seed_offset >= 0, "env.eval_seed_offset must be >= 0"),
+            (
+                self.run.starts_every >= 0 and self.run.starts_sample >= 1,
+                "run.starts_every must be >= 0 (0 = off) and run.starts_sample >= 1",
+            ),
             (self.run.train_ratio >= 0, "run.train_ratio must be >= 0"),
             (self.run.prefill >= 1, "run.prefill must be >= 1 (the first update needs data)"),
             (
@@ -106,8 +112,8 @@ class ExperimentConfig:
                 "replay.batch_size >= 1 and replay.batch_length >= 2",
             ),
             (
-                self.replay.capacity >= self.replay.batch_length,
-                "replay.capacity must hold at least one batch_length window",
+                self.replay.capacity // max(1, self.env.num_envs) >= self.replay.batch_length,
+                "replay.capacity must hold at least one batch_length window per env (env.num_envs)",
             ),
             (
                 self.replay.store in ("memory", "disk"),

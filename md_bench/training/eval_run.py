@@ -10,19 +10,22 @@ on resume).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 import md_envs
 from md_bench import agents
-from md_bench.errors import UserError
-from md_bench.training.checkpoint import is_checkpoint, load_checkpoint, read_checkpoint
+from md_bench.errors import DamagedFile, UserError
+from md_bench.training.checkpoint import find_checkpoint, is_checkpoint, read_checkpoint
 from md_bench.training.config import ExperimentConfig
 from md_bench.training.evaluate import eval_seed, evaluate_episodes
 from md_bench.training.loop import make_eval_env, resolve_device
-from md_bench.training.run_dir import AppendLog, RunDir
+from md_bench.training.progress import note
+from md_bench.training.run_dir import AppendLog, RunDir, restart_remedy
 from md_bench.training.video import write_video
 
 __all__ = ["EVAL_LOG", "EvalReport", "evaluate_run"]
@@ -61,14 +64,22 @@ def evaluate_run(
     sample: bool = False,
     seed: int | None = None,
     device: str = "auto",
+    say: Callable[[str], Any] = note,
 ) -> EvalReport:
-    """Load the run's config and checkpoint, run the episodes, append a row to eval_checkpoint.csv."""
+    """Load the run's config and checkpoint, run the episodes, append a row to eval_checkpoint.csv.
+
+    A damaged ``checkpoint/`` is read from ``checkpoint.old/`` when that reads (``say`` is told); a damaged
+    file otherwise raises ``DamagedFile`` naming it. Nothing in the run directory is changed but the log.
+    """
     run = RunDir(Path(run_dir))
     if not run.exists():
         raise UserError(f"{run.path} is not a run directory (no run.json); give the --out of md-bench run")
-    cfg = ExperimentConfig.from_dict(run.read_meta()["config"])
+    meta = run.read_meta()
+    if not isinstance(meta.get("config"), dict):
+        raise DamagedFile(run.run_json, "has no config section", restart_remedy(run.path))
+    cfg = ExperimentConfig.from_dict(meta["config"])
     torch_device = resolve_device(device)
-    ckpt = _load(run, checkpoint, torch_device)
+    ckpt = _load(run, checkpoint, torch_device, say)
     counters = ckpt["state"]["counters"]
     step = int(counters["env_steps"])
     if episodes is None:
@@ -112,12 +123,14 @@ def evaluate_run(
     return report
 
 
-def _load(run: RunDir, checkpoint: str, device):
+def _load(run: RunDir, checkpoint: str, device, say: Callable[[str], Any]):
     if checkpoint == "latest":
-        ckpt = load_checkpoint(run, map_location=device)
-        if ckpt is None:
+        found = find_checkpoint(run, map_location=device)
+        if found is None:
             raise UserError(f"{run.path} has no complete checkpoint yet; wait for one or give --checkpoint")
-        return ckpt
+        if found.problem is not None:
+            say(f"md-bench: {found.problem}; evaluating checkpoint.old/ ({found.env_steps} env steps)")
+        return found.checkpoint
     path = Path(checkpoint)
     if not is_checkpoint(path):
         raise UserError(

@@ -14,6 +14,7 @@ import random
 import signal
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -25,12 +26,12 @@ import torch
 import md_envs
 from md_bench import agents
 from md_bench.errors import UserError
-from md_bench.training.checkpoint import load_checkpoint, save_checkpoint
+from md_bench.training.checkpoint import find_checkpoint, promote_old, save_checkpoint
 from md_bench.training.config import ExperimentConfig
 from md_bench.training.env_pool import EnvPool, env_seeds
 from md_bench.training.evaluate import eval_seed, evaluate_episodes, to_tensor
 from md_bench.training.openloop import openloop_frames
-from md_bench.training.progress import Progress
+from md_bench.training.progress import Progress, note
 from md_bench.training.replay import Replay
 from md_bench.training.run_dir import (
     RESUMABLE_KEYS,
@@ -48,6 +49,7 @@ __all__ = [
     "RunResult",
     "check_same_config",
     "default_run_dir",
+    "preflight",
     "resolve_device",
     "train",
 ]
@@ -130,8 +132,8 @@ class _StopFlag:
 
 
 class _Trainer:
-    def __init__(self, cfg: ExperimentConfig, run: RunDir):
-        self.cfg, self.run = cfg, run
+    def __init__(self, cfg: ExperimentConfig, run: RunDir, say: Callable[[str], Any]):
+        self.cfg, self.run, self.say = cfg, run, say
         self.device = resolve_device(cfg.run.device)
         self.counters = _Counters(next_eval=cfg.run.eval_every, next_checkpoint=cfg.run.checkpoint_every)
         seed = cfg.run.seed
@@ -162,6 +164,8 @@ class _Trainer:
         )
         self.act_space.seed(seed)
         self.metric_sums: dict[str, list[torch.Tensor]] = {}
+        self.meta: dict[str, Any] = {}
+        self.previous_counts = np.zeros(cfg.env.num_envs, np.int64)  # replay counts checkpoint.old needs
 
     def replay_slack(self) -> int:
         """Rows one stream can receive between two checkpoints (the disk store keeps that many spare).
@@ -192,6 +196,7 @@ class _Trainer:
         self.act_space.np_random.bit_generator.state = rng["action_space"]
 
     def checkpoint(self) -> None:
+        """Save everything a resume needs, then record it in run.json (which a resume checks against)."""
         self.replay.flush(self.run.replay)
         c = self.counters
         state = {
@@ -200,18 +205,27 @@ class _Trainer:
             "logs": self.run.log_sizes(),
         }
         save_checkpoint(self.run, self.agent.state_dict(), self._rng_state(), state)
-        self.replay.prune(self.run.replay)
+        self.replay.prune(self.run.replay, self.previous_counts)  # checkpoint.old still needs its rows
+        self.previous_counts = self.replay.counts.copy()
+        self.meta.update(env_steps=c.env_steps, checkpoint_env_steps=c.env_steps, updates=c.updates,
+                         episodes=c.episodes, last_eval=c.last_eval)
+        self.run.write_meta(self.meta)
 
-    def restore(self) -> int | None:
-        ckpt = load_checkpoint(self.run, map_location=self.device)
-        if ckpt is None:
+    def restore(self, meta: dict[str, Any]) -> int | None:
+        """Load the newest checkpoint that reads; None for a fresh start (refused if run.json says steps)."""
+        found = find_checkpoint(self.run, map_location=self.device)
+        if found is None:
+            self.run.check_checkpoint(meta)
             self.run.truncate_logs({})
-            for chunk in self.run.replay.glob("*.npz"):
-                chunk.unlink()
+            self.replay.clear(self.run.replay)
             return None
+        if found.problem is not None:
+            self.say(f"md-bench: {promote_old(self.run, found)}")
+        ckpt = found.checkpoint
         self.agent.load_state_dict(ckpt["agent"])
         self._set_rng_state(ckpt["rng"])
         self.replay.restore(self.run.replay, ckpt["state"]["replay"])
+        self.previous_counts = self.replay.counts.copy()
         self.counters = _Counters(**ckpt["state"]["counters"])
         self.counters.resumes += 1
         self.run.truncate_logs(ckpt["state"]["logs"])
@@ -278,9 +292,9 @@ class _Trainer:
                 while c.next_eval <= c.env_steps:
                     c.next_eval += cfg.run.eval_every
             if c.env_steps >= c.next_checkpoint:
-                self.checkpoint()
-                while c.next_checkpoint <= c.env_steps:
+                while c.next_checkpoint <= c.env_steps:  # advanced first: the checkpoint saves the next one
                     c.next_checkpoint += cfg.run.checkpoint_every
+                self.checkpoint()
             progress.update(c.env_steps, c.updates, c.last_eval)
         pool.close()
         if c.last_eval_step != c.env_steps:  # always end on an evaluation at the final step
@@ -399,10 +413,32 @@ def _deterministic_algorithms() -> None:
     torch.backends.cudnn.deterministic = True
 
 
-def train(cfg: ExperimentConfig, out: Path | None = None) -> RunResult:
-    """Train (or resume, or skip if finished) the run of ``cfg`` in ``out`` (default: ``default_run_dir``)."""
+def preflight(cfg: ExperimentConfig) -> None:
+    """Every check that needs no run directory (values, device), so a failed start creates nothing."""
     cfg.validate()
+    resolve_device(cfg.run.device)
+
+
+def train(
+    cfg: ExperimentConfig,
+    out: Path | None = None,
+    restart: bool = False,
+    say: Callable[[str], Any] | None = None,
+) -> RunResult:
+    """Train (or resume, or skip if finished) the run of ``cfg`` in ``out`` (default: ``default_run_dir``).
+
+    ``restart`` first moves whatever the directory holds into ``restarted-<time>/`` and starts from step 0.
+    A directory that cannot be resumed as it is (a damaged file, a checkpoint past ``run.steps``) raises a
+    ``UserError`` before anything in it changes. ``say`` gets the lines a user should see (default stderr).
+    """
+    say = say or note
+    preflight(cfg)
     run = RunDir(out or default_run_dir(cfg))
+    if restart:
+        moved = run.move_aside()
+        if moved is not None:
+            say(f"md-bench: restarting {run.path} from step 0; its earlier files are in {moved}")
+    meta: dict[str, Any] = {}
     if run.exists():
         meta = run.read_meta()
         check_same_config(run.path, meta.get("config", {}), cfg)
@@ -414,14 +450,26 @@ def train(cfg: ExperimentConfig, out: Path | None = None) -> RunResult:
                 meta.get("last_eval"),
                 message="already finished; not rerun",
             )
+        run.check_checkpoint(meta)
+        reached = run.checkpoint_steps()
+        if reached > cfg.run.steps:
+            raise UserError(
+                f"{run.path} has a checkpoint at {reached} env steps, past the {cfg.run.steps} asked for; "
+                f"give --steps {reached} or more to finish it, or --restart to start it over"
+            )
     with _StopFlag() as stop:
-        return _train(cfg, run, stop)
+        return _train(cfg, run, stop, meta, say)
 
 
-def _train(cfg: ExperimentConfig, run: RunDir, stop: _StopFlag) -> RunResult:
+def _train(
+    cfg: ExperimentConfig, run: RunDir, stop: _StopFlag, old_meta: dict[str, Any], say: Callable[[str], Any]
+) -> RunResult:
     suite, task = suite_and_task(cfg.env.task)
-    trainer = _Trainer(cfg, run)
-    resumed_from = trainer.restore()
+    trainer = _Trainer(cfg, run, say)
+    resumed_from = trainer.restore(old_meta)
+    if resumed_from is not None:
+        say(f"md-bench: resuming {run.path} from env step {resumed_from} of {cfg.run.steps} "
+            f"(checkpoint at update {trainer.counters.updates})")
     meta = {
         "algo": cfg.algo,
         "task": task,
@@ -437,6 +485,9 @@ def _train(cfg: ExperimentConfig, run: RunDir, stop: _StopFlag) -> RunResult:
         "device": str(trainer.device),
         "error": None,
     }
+    if resumed_from is not None:
+        meta["checkpoint_env_steps"] = resumed_from
+    trainer.meta = meta
     run.write_meta(meta)
     trainer.logs = run.open_logs()
     trainer.writer = None
@@ -476,11 +527,9 @@ def _train(cfg: ExperimentConfig, run: RunDir, stop: _StopFlag) -> RunResult:
             trainer.writer.close()
         if trainer.wandb is not None:
             trainer.wandb.close()
-    c = trainer.counters
-    meta.update(
-        status=status, env_steps=c.env_steps, updates=c.updates, episodes=c.episodes, last_eval=c.last_eval
-    )
+    meta.update(status=status)
     run.write_meta(meta)
+    c = trainer.counters
     message = (
         ""
         if status == "done"

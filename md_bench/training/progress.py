@@ -2,9 +2,16 @@
 
 from __future__ import annotations
 
+import sys
+
 from tqdm import tqdm
 
-__all__ = ["Progress"]
+__all__ = ["Progress", "note"]
+
+
+def note(line: str) -> None:
+    """Tell the user something on stderr (where the progress bar is), not on the result's stdout."""
+    print(line, file=sys.stderr, flush=True)
 
 
 class Progress:

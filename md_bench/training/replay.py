@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from md_bench.atomic import save_npz_atomic
+from md_bench.errors import DamagedFile, first_line
 
 __all__ = ["FIELDS", "STORES", "Replay"]
 
@@ -158,20 +159,35 @@ class Replay:
                 save_npz_atomic(path, **{k: v[s, index] for k, v in self.data.items()})
             self.flushed[s] = end
 
-    def prune(self, directory: Path) -> None:
-        """Delete chunks whose rows are all evicted; call it only once a checkpoint no longer needs them."""
+    def prune(self, directory: Path, counts: np.ndarray | None = None) -> None:
+        """Delete chunks whose rows are all evicted at ``counts`` (default: now).
+
+        The loop passes the previous checkpoint's counts, so ``checkpoint.old`` can still be resumed.
+        """
         if self.store == "disk":
             return
+        counts = self.counts if counts is None else np.asarray(counts, np.int64)
         for s in range(self.num_streams):
             for chunk, (_, last) in self._chunks(directory, s):
-                if last <= self.counts[s] - self.stream_capacity:
+                if last <= counts[s] - self.stream_capacity:
                     chunk.unlink()
+
+    @staticmethod
+    def clear(directory: Path, temporary_only: bool = False) -> None:
+        """Delete the chunk files (a fresh start), or only the half-written ones a kill left behind."""
+        for path in directory.glob(".stream*.npz"):  # atomic writes' temporary names
+            path.unlink()
+        if not temporary_only:
+            for path in directory.glob("stream*.npz"):
+                path.unlink()
 
     def restore(self, directory: Path, state: dict[str, Any]) -> None:
         """Reload rows up to the checkpoint's counts; chunks written after it are trimmed or removed.
 
-        The disk store reads nothing back: it checks the stored row indices of the window the checkpoint
-        holds and raises ``floor`` above any row that was overwritten after the checkpoint.
+        Every chunk is read (and every row the checkpoint holds found) before any file changes; a missing
+        row or an unreadable chunk raises ``DamagedFile`` naming it. The disk store reads nothing back: it
+        checks the stored row indices of the window the checkpoint holds and raises ``floor`` above any row
+        that was overwritten after the checkpoint.
         """
         counts = np.asarray(state["counts"], np.int64)
         assert counts.shape == (self.num_streams,), (
@@ -186,24 +202,40 @@ class Replay:
             self.flushed = counts.copy()
             self.rng.bit_generator.state = state["rng"]
             return
+        self.clear(directory, temporary_only=True)
+        loaded, changes = [], []
         for s in range(self.num_streams):
             end = int(counts[s])
+            need = max(0, end - self.stream_capacity, int(self.floor[s]))  # the oldest row sampled
+            covered = need
             for chunk, (first, last) in self._chunks(directory, s):
                 if first >= end:
-                    chunk.unlink()
+                    changes.append((chunk, None))
                     continue
-                with np.load(chunk) as arrays:
-                    rows = {k: arrays[k] for k in FIELDS}
+                if last <= need:  # evicted rows a prune has not removed yet
+                    continue
+                if first > covered:
+                    break
+                rows = _read_chunk(chunk, last - first)
                 if last > end:  # written after the checkpoint: keep only what the checkpoint knew
                     rows = {k: v[: end - first] for k, v in rows.items()}
-                    trimmed = directory / f"stream{s}-{first:012d}-{end:012d}.npz"
-                    save_npz_atomic(trimmed, **rows)
-                    chunk.unlink()
+                    changes.append((chunk, (directory / f"stream{s}-{first:012d}-{end:012d}.npz", rows)))
                     last = end
-                keep_from = max(first, end - self.stream_capacity)
-                logical = np.arange(keep_from, last)
-                for k, v in rows.items():
-                    self.data[k][s, logical % self.rows_per_stream] = v[keep_from - first :]
+                loaded.append((s, first, last, rows))
+                covered = max(covered, last)
+            if covered < end:
+                raise DamagedFile(directory / f"stream{s}-{covered:012d}-{end:012d}.npz",
+                                  f"missing: the checkpoint holds rows {covered}-{end} of stream {s} and no "
+                                  "chunk file has them")
+        for chunk, trimmed in changes:
+            if trimmed is not None:
+                save_npz_atomic(trimmed[0], **trimmed[1])
+            chunk.unlink()
+        for s, first, last, rows in loaded:
+            keep_from = max(first, int(counts[s]) - self.stream_capacity)
+            logical = np.arange(keep_from, last)
+            for k, v in rows.items():
+                self.data[k][s, logical % self.rows_per_stream] = v[keep_from - first :]
         self.counts = counts.copy()
         self.flushed = counts.copy()
         self.rng.bit_generator.state = state["rng"]
@@ -227,6 +259,21 @@ class Replay:
             if match and int(match.group(1)) == stream:
                 found.append((path, (int(match.group(2)), int(match.group(3)))))
         return sorted(found, key=lambda item: item[1])
+
+
+def _read_chunk(path: Path, rows: int) -> dict[str, np.ndarray]:
+    """One chunk file's fields, checked to hold ``rows`` rows; ``DamagedFile`` when it does not read."""
+    try:
+        with np.load(path) as arrays:
+            data = {k: arrays[k] for k in FIELDS}
+    except KeyError as error:
+        raise DamagedFile(path, f"not a replay chunk (no field {error})") from None
+    except Exception as error:  # numpy, zipfile and pickle raise their own kinds for a torn file
+        raise DamagedFile(path, f"not a readable replay chunk ({first_line(error)})") from None
+    wrong = {k: len(v) for k, v in data.items() if len(v) != rows}
+    if wrong:
+        raise DamagedFile(path, f"holds {min(wrong.values())} rows, its name says {rows}")
+    return data
 
 
 def _open_map(path: Path, shape: tuple[int, ...], dtype: Any, fill: int | None = None) -> np.memmap:

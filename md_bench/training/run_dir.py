@@ -10,11 +10,16 @@ Layout (``step`` is always env steps, i.e. frames after action repeat)::
     scores.csv      step,return,length        (every training episode)
     metrics.jsonl   one JSON object per log interval (losses, diagnostics)
     tb/             TensorBoard events
-    checkpoint/     agent.pt, state.json (counters, RNG, log sizes); replay/ holds the replay chunks
-                    (store=memory) or its memory-mapped arrays replay/store/*.npy (store=disk)
+    checkpoint/     agent.pt, rng.pt, state.json (counters, replay counts, log sizes); checkpoint.old/ is
+                    the one before it; replay/ holds the replay chunks (store=memory) or its memory-mapped
+                    arrays replay/store/*.npy (store=disk)
+    lock, lock.json the run's lock and who holds it (md_bench.launch.lock); launch.log: a sweep's output
+    restarted-<time>/  what ``md-bench run --restart`` moved aside
 
 Rows are appended and flushed as they happen. A checkpoint records each log's size in bytes; resuming
-truncates the logs back to those sizes, so no row is duplicated or missing.
+truncates the logs back to those sizes, so no row is duplicated or missing. run.json records the env steps
+of the last checkpoint (``checkpoint_env_steps``), so a checkpoint that goes missing is noticed instead of
+silently starting the run again from step 0.
 """
 
 from __future__ import annotations
@@ -22,19 +27,26 @@ from __future__ import annotations
 import csv
 import io
 import json
+import os
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import md_envs
 from md_bench.atomic import save_npz_atomic, write_atomic
 from md_bench.config import diff, flatten
-from md_bench.errors import UserError
+from md_bench.errors import DamagedFile, UserError, first_line
 
 if TYPE_CHECKING:
     from md_bench.training.config import ExperimentConfig
 
 __all__ = [
+    "CHECKPOINT_FILES",
+    "LAUNCH_LOG",
+    "LOCK_FILE",
+    "LOCK_INFO",
     "LOGS",
+    "RESTART_PREFIX",
     "RESUMABLE_KEYS",
     "AppendLog",
     "RunDir",
@@ -42,6 +54,8 @@ __all__ = [
     "save_npz_atomic",
     "check_same_config",
     "default_run_dir",
+    "is_checkpoint",
+    "restart_remedy",
     "suite_and_task",
 ]
 
@@ -52,6 +66,22 @@ LOGS: dict[str, tuple[str, ...] | None] = {
     "metrics.jsonl": None,
     "episodes.jsonl": None,  # one row per training episode: step, return, length and the env's episode_stats
 }
+CHECKPOINT_FILES = ("agent.pt", "rng.pt", "state.json")
+LOCK_FILE, LOCK_INFO, LAUNCH_LOG = "lock", "lock.json", "launch.log"
+#: ``--restart`` moves everything but these into ``restarted-<time>/`` (the lock stays held by the restarter).
+_KEPT_ON_RESTART = (LOCK_FILE, LOCK_INFO, LAUNCH_LOG)
+RESTART_PREFIX = "restarted-"
+
+
+def is_checkpoint(path: Path) -> bool:
+    """Whether ``path`` holds every checkpoint file (they are not read here)."""
+    return all((Path(path) / name).is_file() for name in CHECKPOINT_FILES)
+
+
+def restart_remedy(path: Path) -> str:
+    """The way out of a damaged run directory, for the end of an error line."""
+    return (f"restore it, or start the run over with md-bench run --restart (its files move to "
+            f"{Path(path) / RESTART_PREFIX}<time>/, nothing is deleted)")
 
 
 def atomic_write_text(path: Path, text: str) -> None:
@@ -94,6 +124,19 @@ def _fmt(value: Any) -> str:
     return f"{value:.6g}" if isinstance(value, float) else str(value)
 
 
+def _last_line(path: Path, tail: int = 8192) -> str:
+    """The last complete line of a file ('' when missing or empty); a torn last row is skipped."""
+    try:
+        with open(path, "rb") as handle:
+            size = handle.seek(0, os.SEEK_END)
+            handle.seek(max(0, size - tail))
+            lines = handle.read().decode("utf-8", errors="replace").split("\n")
+    except OSError:
+        return ""
+    complete = [line for line in lines[:-1] if line.strip()]  # after the last newline: torn or empty
+    return complete[-1].strip() if complete else ""
+
+
 class RunDir:
     """Paths and files of one run directory."""
 
@@ -112,9 +155,95 @@ class RunDir:
         """Whether a run was started here."""
         return self.run_json.exists()
 
+    @property
+    def checkpoint_old(self) -> Path:
+        """The checkpoint before the newest (kept as a fallback for a damaged ``checkpoint/``)."""
+        return self.path / "checkpoint.old"
+
     def read_meta(self) -> dict[str, Any]:
-        """run.json as a dict."""
-        return json.loads(self.run_json.read_text())
+        """run.json as a dict; a truncated or edited file raises ``DamagedFile`` naming it."""
+        try:
+            meta = json.loads(self.run_json.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, ValueError) as error:
+            problem = f"not readable JSON ({first_line(error)})"
+            raise DamagedFile(self.run_json, problem, restart_remedy(self.path)) from None
+        if not isinstance(meta, dict):
+            raise DamagedFile(self.run_json, "not a JSON object", restart_remedy(self.path))
+        return meta
+
+    def recorded_checkpoint(self, meta: dict[str, Any]) -> int:
+        """Env steps of the last checkpoint run.json records (0: none).
+
+        Run directories from before ``checkpoint_env_steps`` was recorded count their ``env_steps``.
+        """
+        try:
+            if "checkpoint_env_steps" in meta:
+                return int(meta["checkpoint_env_steps"] or 0)
+            return int(meta.get("env_steps") or 0) if meta.get("status") in ("running", "done") else 0
+        except (TypeError, ValueError):
+            raise DamagedFile(self.run_json, "checkpoint_env_steps is not a number",
+                              restart_remedy(self.path)) from None
+
+    def has_checkpoint(self) -> bool:
+        """Whether ``checkpoint/`` or ``checkpoint.old/`` holds every checkpoint file (not read here)."""
+        return is_checkpoint(self.checkpoint) or is_checkpoint(self.checkpoint_old)
+
+    def check_checkpoint(self, meta: dict[str, Any]) -> None:
+        """Refuse a run directory whose run.json records steps done but which holds no whole checkpoint.
+
+        Starting it from step 0 would throw away its logs and replay (the silent loss this guards against).
+        """
+        steps = self.recorded_checkpoint(meta)
+        if steps > 0 and not self.has_checkpoint():
+            lost = [n for n in CHECKPOINT_FILES if not (self.checkpoint / n).is_file()]
+            what = f"{', '.join(lost)} missing" if self.checkpoint.is_dir() else "missing"
+            raise DamagedFile(self.checkpoint, f"{what} (and no whole checkpoint.old), but run.json records "
+                              f"a checkpoint at {steps} env steps", restart_remedy(self.path))
+
+    def checkpoint_steps(self) -> int:
+        """Env steps of the newest checkpoint whose state.json reads (what a resume starts from); 0: none."""
+        for folder in (self.checkpoint, self.checkpoint_old):
+            try:
+                state = json.loads((folder / "state.json").read_text())
+                return int(state["counters"]["env_steps"])
+            except (OSError, ValueError, KeyError, TypeError):
+                continue
+        return 0
+
+    def last_logged_step(self) -> int:
+        """The largest ``step`` in the last row of any log (how far a running run has got); 0: none yet."""
+        steps = [0]
+        for name, header in LOGS.items():
+            line = _last_line(self.path / name)
+            try:
+                if header is None:
+                    steps.append(int(json.loads(line)["step"]))
+                elif line and not line.startswith(header[0] + ","):
+                    steps.append(int(float(line.split(",")[0])))
+            except (ValueError, KeyError, TypeError):
+                continue
+        return max(steps)
+
+    def move_aside(self) -> Path | None:
+        """Move every file of the run into a new ``restarted-<time>/`` (``--restart``); None if none.
+
+        The lock and a sweep's launch.log stay; earlier ``restarted-*`` folders stay where they are.
+        """
+        if not self.path.is_dir():
+            return None
+        items = [p for p in sorted(self.path.iterdir())
+                 if p.name not in _KEPT_ON_RESTART and not p.name.startswith(RESTART_PREFIX)]
+        if not items:
+            return None
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        dest, n = self.path / f"{RESTART_PREFIX}{stamp}", 1
+        while dest.exists():
+            n += 1
+            dest = self.path / f"{RESTART_PREFIX}{stamp}-{n}"
+        dest.mkdir()
+        for item in items:
+            os.replace(item, dest / item.name)
+        return dest
 
     def write_meta(self, meta: dict[str, Any]) -> None:
         """Replace run.json atomically."""

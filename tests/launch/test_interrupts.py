@@ -7,6 +7,7 @@ import time
 
 import pytest
 
+from md_bench.errors import EXIT_STOPPED
 from md_bench.launch.child import LAUNCH_LOG, ChildRun
 from md_bench.launch.lock import holder
 from md_bench.launch.plan import expand
@@ -50,7 +51,7 @@ def test_sigterm_makes_a_run_checkpoint_and_the_checkpoint_resumes(tmp_path, mon
     _wait_for(lambda: _evals(spec.out) == [200], what="the first evaluation")
     child.terminate()
     outcome = child.wait(60)
-    assert outcome.state == "stopped" and outcome.exit_code == 75
+    assert outcome.state == "stopped" and outcome.exit_code == EXIT_STOPPED == 75
     stopped_at = _checkpoint(spec.out)["env_steps"]
     assert 200 <= stopped_at < STEPS, "the checkpoint is from the signal, not from the end of the run"
     assert json.loads((spec.out / "run.json").read_text())["status"] == "running"
@@ -90,11 +91,12 @@ def test_sweep_stopped_by_ctrl_c_then_sigkill_and_restarted_completes_without_ga
     folders = [run_dir(results, key) for key in KEYS]
     argv = sweep_argv(results, "--gpus-per-run", "0", "--jobs", "2")
 
-    # Ctrl-C: the sweep forwards SIGTERM, each running run writes a checkpoint where it is; exit code 130.
+    # Ctrl-C: the sweep forwards SIGTERM, each running run writes a checkpoint where it is; exit code 75,
+    # the same as a single md-bench run stopped by a signal.
     sweep = spawn_sweep(argv, tmp_path / "sweep1.log", **SLOW)
     _wait_for(lambda: sum(bool(_evals(f)) for f in folders) == 2, what="two runs part-way")
     sweep.send_signal(signal.SIGINT)
-    assert sweep.wait(60) == 130, (tmp_path / "sweep1.log").read_text()
+    assert sweep.wait(60) == EXIT_STOPPED, (tmp_path / "sweep1.log").read_text()
     log = (tmp_path / "sweep1.log").read_text()
     assert "stopping: 2 runs write a checkpoint and stop" in log and log.count("stopped probe") == 2, log
     stopped = [f for f in folders if _status(f) == "running"]

@@ -4,11 +4,21 @@ import pytest
 
 from md_bench.errors import UserError
 from md_bench.launch import worker
-from md_bench.launch.child import LAUNCH_LOG
-from md_bench.launch.local import Slot, child_env, make_slots, visible_gpus
+from md_bench.launch.child import LAUNCH_LOG, job_env, thread_count
+from md_bench.launch.local import Slot, child_env, make_slots, run_local, visible_gpus
 from md_bench.launch.lock import RunLock
+from md_bench.launch.plan import classify, expand
 from tests.launch import sweep_main
-from tests.launch.probe_sweep import KEYS, SET, STEPS, assert_complete, run_dir, steps_in, sweep_argv
+from tests.launch.probe_sweep import (
+    KEYS,
+    SET,
+    STEPS,
+    assert_complete,
+    run_dir,
+    spawn_sweep,
+    steps_in,
+    sweep_argv,
+)
 
 
 def _gpus(slots):
@@ -52,6 +62,14 @@ def test_each_run_sees_only_its_gpu_and_the_matching_egl_device():
     assert mine["OMP_NUM_THREADS"] == "1", "the user's choice wins"
 
 
+def test_d9_the_users_thread_count_wins_for_omp_and_mkl_alike():
+    mine = child_env(Slot(0, (), 2), {"OMP_NUM_THREADS": "1"})
+    assert mine["MKL_NUM_THREADS"] == "1", "MKL follows the user's OMP_NUM_THREADS, not the slot's share"
+    assert job_env(4, True, {"OMP_NUM_THREADS": "1"})["MKL_NUM_THREADS"] == "1"
+    assert child_env(Slot(0, (), 3), {})["MKL_NUM_THREADS"] == "3" == job_env(3, True, {})["OMP_NUM_THREADS"]
+    assert thread_count(4, {"MKL_NUM_THREADS": "2"}) == 2 and thread_count(4, {"OMP_NUM_THREADS": "x"}) == 4
+
+
 @pytest.mark.parametrize("text, ids", [("2,3", ["2", "3"]), ("", []), ("-1", []), ("0,-1,2", ["0"]),
                                        ("GPU-ab12,GPU-cd34", ["GPU-ab12", "GPU-cd34"])])
 def test_visible_gpus_follow_cuda_visible_devices(text, ids):
@@ -84,15 +102,18 @@ def test_small_sweep_end_to_end_then_nothing_to_do(tmp_path, monkeypatch, capsys
     assert f"totals: 4 runs: 4 done; env steps {4 * STEPS:,}/{4 * STEPS:,} (100%)" in capsys.readouterr().out
 
 
-def test_failed_runs_are_reported_and_retried_only_when_asked(tmp_path, capsys):
+def test_failed_runs_are_reported_and_retried_only_when_asked(tmp_path, monkeypatch, capsys):
     results = tmp_path / "res"
 
     def argv(*extra):  # the loss turns NaN at update 700 (env step 450, past the checkpoint at 300)
-        base = sweep_argv(results, "--gpus-per-run", "0", *extra, algos="probe", seeds="1")
+        base = sweep_argv(results, "--gpus-per-run", "0", "--jobs", "1", *extra, algos="probe", seeds="1")
         return [*base, "agent.nan_at_update=700"]
 
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")  # D9: one slot would get every core; the user said 1
     assert sweep_main.main(argv()) == 1
     out = capsys.readouterr().out
+    assert "local: 1 runs at a time on CPU, 1 thread each" in out
+    assert "OMP_NUM_THREADS=1 MKL_NUM_THREADS=1" in (run_dir(results, KEYS[0]) / LAUNCH_LOG).read_text()
     assert "failed probe/three_ring/seed_0" in out and "non-finite loss (loss/probe) at update 700" in out
     assert "sweep: 0/1 done, 1 failed" in out
     log = run_dir(results, KEYS[0]) / LAUNCH_LOG
@@ -142,3 +163,41 @@ def test_sweep_with_the_real_dreamerv3_agent(tmp_path, capsys):
         for seed in (0, 1):
             folder = results / "three-ring" / algo / "three_ring" / f"seed_{seed}"
             assert steps_in(folder / "eval.csv") == [200, 300]
+
+
+def test_a_run_taken_by_another_sweep_after_planning_waits_while_the_others_go_first(tmp_path):
+    """Two sweeps on one results directory: the one that finds a run held runs its other runs first."""
+    overrides = ["run.steps=300", "env.obs=state", *SET]
+    specs = expand(["probe"], ["three_ring"], [0, 1], "tiny", overrides, tmp_path)
+    planned = [classify(spec) for spec in specs]  # both new: the other sweep takes seed_0 only now
+    other = RunLock(specs[0].out)
+    assert other.acquire()
+    lines = []
+
+    def say(line):
+        lines.append(line)
+        if "] done probe/three_ring/seed_1" in line:
+            other.release()  # the other sweep lets seed_0 go unfinished: this one must run it now
+
+    final, interrupted = run_local(planned, make_slots([], 0, 1, cores=1, note=say), say=say, poll_s=0.05,
+                                   recheck_s=0.1)
+    started = [line.split(" started ")[1].split()[0] for line in lines if " started " in line]
+    assert started == ["probe/three_ring/seed_1", "probe/three_ring/seed_0"], lines
+    assert "probe/three_ring/seed_0 is held by" in lines[0] and "running others first" in lines[0]
+    assert not interrupted and {o.state for o in final.values()} == {"done"}
+    assert (specs[0].out / LAUNCH_LOG).read_text().count("=== ") == 1, "never started while held"
+
+
+@pytest.mark.slow
+def test_two_sweeps_on_one_results_directory_share_out_the_runs(tmp_path):
+    """Two sweep processes, one run at a time each: every run is trained exactly once, by one of them."""
+    results = tmp_path / "res"
+    argv = sweep_argv(results, "--gpus-per-run", "0", "--jobs", "1")
+    sweeps = [spawn_sweep(argv, tmp_path / f"sweep{i}.log", PROBE_UPDATE_SLEEP="0.002") for i in (0, 1)]
+    assert [s.wait(300) for s in sweeps] == [0, 0], [(tmp_path / f"sweep{i}.log").read_text() for i in (0, 1)]
+    assert_complete(results)
+    for key in KEYS:
+        assert (run_dir(results, key) / LAUNCH_LOG).read_text().count("md-bench worker pid") == 1, key
+    trained = [sum(" done " in line and "finished by another process" not in line
+                   for line in (tmp_path / f"sweep{i}.log").read_text().splitlines()) for i in (0, 1)]
+    assert sum(trained) == len(KEYS) and min(trained) >= 1, trained

@@ -82,3 +82,40 @@ def test_a_fresh_claim_from_another_host_counts_when_flock_cannot_see_it(tmp_pat
     lock = RunLock(tmp_path / "run", patience_s=0)
     assert lock.acquire()
     lock.release()
+
+
+def test_discard_removes_what_a_failed_start_made_and_keeps_anything_else(tmp_path):
+    lock = RunLock(tmp_path / "a" / "b" / "run", patience_s=0)
+    assert lock.acquire()
+    lock.discard()
+    assert not (tmp_path / "a").exists(), "the directories the lock made are gone again"
+    (tmp_path / "kept").mkdir()
+    (tmp_path / "kept" / "launch.log").write_text("a sweep's log\n")
+    lock = RunLock(tmp_path / "kept", patience_s=0)
+    assert lock.acquire()
+    lock.discard()
+    assert [p.name for p in (tmp_path / "kept").iterdir()] == ["launch.log"]
+
+
+def test_a_lock_file_its_holder_deleted_is_never_held_by_two(tmp_path, monkeypatch):
+    """A process that opened the lock file just before a discard deleted it must not hold a run."""
+    run = tmp_path / "run"
+    first = RunLock(run, patience_s=0)
+    assert first.acquire()
+    stale = os.open(run / "lock", os.O_RDWR)  # opened by a second process a moment before the discard
+    first.discard()
+    real_open, opened = os.open, []
+
+    def racing_open(path, flags, mode=0o777):
+        if not opened:
+            opened.append(path)
+            return stale  # its open happened before the unlink: it gets the deleted file
+        return real_open(path, flags, mode)
+
+    monkeypatch.setattr(os, "open", racing_open)
+    second = RunLock(run, patience_s=0)
+    assert second.acquire()
+    monkeypatch.setattr(os, "open", real_open)
+    assert holder(run) is not None, "the lock it holds is the file the path names"
+    assert not RunLock(run, patience_s=0).acquire()
+    second.release()

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from md_bench.errors import UserError
+from md_bench.errors import EXIT_STOPPED, UserError
 from md_bench.launch.child import LAUNCH_LOG
 from md_bench.launch.lock import holder
 from md_bench.launch.optional import require
@@ -77,7 +77,7 @@ def test_ray_sweep_on_a_local_instance_stopped_by_ctrl_c_and_resumed(tmp_path):
     first = run_dir(results, KEYS[0])
     _wait_until(lambda: (first / "eval.csv").exists() and bool(steps_in(first / "eval.csv")), sweep, log)
     sweep.send_signal(signal.SIGINT)  # ray.cancel: each running task's run writes a checkpoint
-    assert sweep.wait(120) == 130, log.read_text()
+    assert sweep.wait(120) == EXIT_STOPPED, log.read_text()
     assert "stopping: cancelling" in log.read_text()
     assert "stopped by SIGTERM" in (first / LAUNCH_LOG).read_text()
 

@@ -63,3 +63,44 @@ def test_status_command(tmp_path, capsys):
 def test_missing_results_directory_is_a_user_error(tmp_path):
     with pytest.raises(UserError, match="does not exist"):
         collect_status(tmp_path / "nope")
+
+
+def test_d4_corrupt_runs_are_marked_left_out_of_the_totals_and_named_on_stderr(tmp_path, capsys):
+    specs = expand(["probe"], ["three_ring"], [0, 1, 2], "tiny", ["run.steps=3000"], tmp_path)
+    write_manifest(tmp_path, specs, "md-bench run ...")
+    good, truncated, lost = specs
+    _run(good, "done", env_steps=3000, evals=[(3000, 4.0)])
+    _run(truncated, "running", checkpoint=1454)
+    (truncated.out / "run.json").write_text('{"algo": "probe", "sta')
+    _run(lost, "running", env_steps=1454)  # run.json says 1454 steps were done; no checkpoint is there
+    rows = collect_status(tmp_path)
+    assert [(r.seed, r.state) for r in rows] == [(0, "done"), (1, "corrupt"), (2, "corrupt")]
+    assert rows[1].note.startswith("run.json: not readable JSON")
+    assert rows[2].note.startswith("checkpoint: missing (and no whole checkpoint.old), but run.json records")
+    # only the good run counts: 3,000 of its 3,000 env steps
+    assert format_status(rows, tmp_path).splitlines()[-1] == (
+        "totals: 3 runs: 1 done, 2 corrupt; env steps 3,000/3,000 (100%)")
+    assert sweep_main.main(["status", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2
+    assert err[0].startswith(f"md-bench: error: {truncated.out / 'run.json'}: not readable JSON (")
+    assert err[1].startswith(f"md-bench: error: {lost.out / 'checkpoint'}: missing (and no whole "
+                             "checkpoint.old), but run.json records a checkpoint at 1454 env steps; restore")
+
+
+def test_d7_a_running_run_shows_its_latest_logged_step(tmp_path):
+    spec = expand(["probe"], ["three_ring"], [0], "tiny", ["run.steps=600"], tmp_path)[0]
+    _run(spec, "running", env_steps=0)  # no evaluation and no checkpoint yet
+    rows = '{"step": 150, "updates": 100}\n{"step": 350, "updates": 500}\n{"step": 3'  # a torn last row
+    (spec.out / "metrics.jsonl").write_text(rows)
+    (spec.out / "scores.csv").write_text("step,return,length\n300,1.0,300\n")
+    with RunLock(spec.out):
+        row = collect_status(tmp_path)[0]
+    assert (row.state, row.env_steps) == ("running", 350)
+
+
+def test_a_lock_left_by_a_start_that_never_began_is_not_a_run(tmp_path):
+    lock = RunLock(tmp_path / "three-ring" / "probe" / "three_ring" / "seed_-1")
+    assert lock.acquire()
+    lock.release()  # as a failed start before this fix left it: a directory holding only the lock
+    assert format_status(collect_status(tmp_path), tmp_path) == f"no runs under {tmp_path}"

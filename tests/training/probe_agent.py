@@ -60,3 +60,24 @@ class ProbeAgent(nn.Module):
     def load_state_dict(self, sd, strict=True):
         super().load_state_dict(sd["module"])
         self.opt.load_state_dict(sd["opt"])
+
+
+#: The loop tests' schedule on Three-Ring (state observations, 500-step episodes, action repeat 1):
+#: updates owed after p policy steps = (p - 100) * 64 // (4 * 8) = 2 * (p - 100).
+PROBE_SET = ("run.prefill=100", "run.train_ratio=64", "run.eval_every=400", "run.checkpoint_every=500",
+             "run.log_every=5", "run.tensorboard=false", "replay.batch_size=4", "replay.batch_length=8",
+             "run.eval_episodes=1")
+
+
+def probe_config(*overrides: str, steps: int = 1200):
+    """The probe run's config, exactly as ``md-bench run`` builds it from :func:`probe_argv`."""
+    from md_bench.training import resolve_config
+
+    return resolve_config("probe", "tiny", "three_ring", [f"run.steps={steps}", "env.obs=state", *PROBE_SET,
+                                                         *overrides])
+
+
+def probe_argv(out, *overrides: str, steps: int = 1200) -> list[str]:
+    """``md-bench run`` arguments of the probe run in ``out``."""
+    return ["run", "--algo", "probe", "--env", "three_ring", "--obs", "state", "--steps", str(steps),
+            "--out", str(out), "--set", *PROBE_SET, *overrides]

@@ -5,40 +5,12 @@ import json
 
 import pytest
 
-from md_bench import agents
-from md_bench.config import apply_overrides
 from md_bench.errors import UserError
-from md_bench.training import RunFailed, make_config, train
+from md_bench.training import RunFailed, train
 from md_bench.training.run_dir import RunDir
-from tests.training.probe_agent import ProbeAgent, ProbeConfig
+from tests.training.probe_agent import probe_config as _cfg
 
-
-@pytest.fixture(autouse=True)
-def probe_algo(monkeypatch):
-    real_get = agents.get
-
-    def get(algo):
-        return (ProbeAgent, ProbeConfig) if algo == "probe" else real_get(algo)
-
-    monkeypatch.setattr(agents, "get", get)
-
-
-def _cfg(*overrides, steps=1200):
-    cfg = make_config("probe", "tiny", "three_ring")
-    base = [
-        f"run.steps={steps}",
-        "env.obs=state",
-        "run.prefill=100",
-        "run.train_ratio=64",
-        "run.eval_every=400",
-        "run.checkpoint_every=500",
-        "run.log_every=5",
-        "run.tensorboard=false",
-        "replay.batch_size=4",
-        "replay.batch_length=8",
-        "run.eval_episodes=1",
-    ]
-    return apply_overrides(cfg, base + list(overrides))
+pytestmark = pytest.mark.usefixtures("probe_algo")
 
 
 def _rows(path):
