@@ -4,9 +4,16 @@ import math
 
 import matplotlib.image
 import numpy as np
+import pandas as pd
 
 import md_envs
-from md_bench.study.figures import PooledSnapshot, plot_curves, plot_starts, start_positions
+from md_bench.study.figures import (
+    PooledSnapshot,
+    plot_curves,
+    plot_hitting_vs_difficulty,
+    plot_starts,
+    start_positions,
+)
 from md_envs.three_ring.geometry import RingGeometry
 
 
@@ -40,3 +47,21 @@ def test_figures_save_as_png(tmp_path):
     for name in ("starts.png", "curves.png"):
         image = matplotlib.image.imread(tmp_path / name)
         assert image.ndim == 3 and image.shape[0] > 100 and image.shape[1] > 100
+
+
+def test_hitting_vs_difficulty_saves_as_png(tmp_path):
+    rows = []
+    for level, base in (("easy", 2000.0), ("medium", 6000.0)):
+        for algo, scale in (("md", 1.0), ("dreamerv3", 1.5), ("random", 9.0)):
+            med = min(base * scale, 15000.0)
+            row = {"difficulty": level, "algo": algo, "runs": 5}
+            for ring, factor in ((2, 1.0), (3, 2.0)):
+                value = min(med * factor, 15000.0)
+                row.update({f"ring{ring}_median": value, f"ring{ring}_median_ci_low": value / 2,
+                            f"ring{ring}_median_ci_high": min(value * 2, 15000.0),
+                            f"ring{ring}_censored": 5 if value >= 15000.0 else 0})
+            rows.append(row)
+    fig = plot_hitting_vs_difficulty(pd.DataFrame(rows), ["easy", "medium"], 15000)
+    fig.savefig(tmp_path / "hitting.png")
+    image = matplotlib.image.imread(tmp_path / "hitting.png")
+    assert image.ndim == 3 and image.shape[1] > 500

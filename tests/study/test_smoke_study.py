@@ -1,12 +1,25 @@
-"""The ``smoke`` budget end to end: sweep, references, tables and figures (about a minute on 2 cores)."""
+"""The ``smoke`` budget end to end: sweep, references, tables and figures (about a minute on 2 cores), and
+``--analyse-only`` on the files git keeps of the runs rebuilding the same CSVs byte for byte."""
+
+import shutil
 
 import matplotlib.image
 import pandas as pd
 
 from md_bench import agents
 from md_bench.cli import main
+from md_bench.study.diagnostics import DIAGNOSTIC_COLUMNS
 from md_bench.study.hitting import HITTING_COLUMNS
-from md_bench.study.report import SUMMARY_CSV_COLUMNS
+from md_bench.study.report import DIFFICULTY_COLUMNS, SUMMARY_CSV_COLUMNS
+
+#: What .gitignore keeps out of a committed run directory (checkpoints, replay, locks, launcher logs).
+NOT_COMMITTED = ("checkpoint", "checkpoint.old", "replay", "tb", "videos", "lock", "lock.json", "launch.log",
+                 ".sweeps")
+
+
+def _copy_committed(runs, to):
+    """The run directories as a fresh clone has them: only the small files."""
+    shutil.copytree(runs, to, ignore=lambda _, names: [n for n in names if n in NOT_COMMITTED])
 
 
 def _has(algo):
@@ -22,13 +35,14 @@ def test_smoke_budget_end_to_end(tmp_path, capsys, monkeypatch):
     algos = ["md", "dreamerv3"] if _has("md") else ["dreamerv3"]
     runs, out = tmp_path / "runs", tmp_path / "out"
     argv = ["study", "three-ring", "--budget", "smoke", "--algos", ",".join(algos), "--seeds", "2",
-            "--runs", str(runs), "--out", str(out), "--boot", "200"]
+            "--runs", str(runs), "--out", str(out), "--boot", "200", "--jobs", "1"]
     assert main(argv) == 0
     printed = capsys.readouterr().out
-    assert f"sweep: {2 * len(algos)}/{2 * len(algos)} done" in printed
+    assert f"sweep: {len(algos)}/{len(algos)} done" in printed  # one sweep per seed: md and dreamerv3
     assert f"outputs to {out}" in printed
+    level = out / "hard"  # the default difficulty, today's env
 
-    hits = pd.read_csv(out / "hitting_times.csv")
+    hits = pd.read_csv(level / "hitting_times.csv")
     assert list(hits.columns) == list(HITTING_COLUMNS)
     assert set(hits["algo"]) == {*algos, "expert", "random"}
     assert len(hits) == (len(algos) + 2) * 2 * 2  # policies x seeds x rings
@@ -38,7 +52,7 @@ def test_smoke_budget_end_to_end(tmp_path, capsys, monkeypatch):
     expert = hits[hits["algo"] == "expert"]
     assert not expert["censored"].any()
 
-    summary = pd.read_csv(out / "summary.csv")
+    summary = pd.read_csv(level / "summary.csv")
     assert list(summary.columns) == list(SUMMARY_CSV_COLUMNS)
     steps = summary[summary["kind"] == "hitting_time"]
     assert len(steps) == (len(algos) + 2) * 2
@@ -47,27 +61,44 @@ def test_smoke_budget_end_to_end(tmp_path, capsys, monkeypatch):
     ratios = summary[summary["kind"] == "ratio"]
     assert list(ratios["algo"]) == (["dreamerv3/md", "dreamerv3/md"] if "md" in algos else [])
 
-    text = (out / "summary.md").read_text()
+    text = (level / "summary.md").read_text()
     assert "count as the budget (1,000 env steps)" in text
     assert "| policy | ring | runs | reached | censored (= budget) | median |" in text
     assert "| scripted expert | 2 | 2 | 2 | 0 |" in text
     assert "| uniform random actions | 3 | 2 | 0 | 2 | >= 1,000 |" in text
-    for name in ("starts.png", "curves.png"):
-        image = matplotlib.image.imread(out / name)
+    diagnostics = pd.read_csv(level / "diagnostics.csv")
+    assert list(diagnostics.columns) == list(DIAGNOSTIC_COLUMNS) and len(diagnostics) == 2 * len(algos)
+    landscape = pd.read_csv(level / "landscape.csv")
+    assert set(landscape["map"]) >= {"V"} and set(landscape["seed"]) == {0, 1}
+    for name in ("starts.png", "curves.png", "landscape.png"):
+        image = matplotlib.image.imread(level / name)
         assert image.ndim == 3 and min(image.shape[:2]) > 200
+    over = pd.read_csv(out / "summary.csv")  # one row per (difficulty, policy)
+    assert list(over.columns) == list(DIFFICULTY_COLUMNS)
+    assert list(zip(over["difficulty"], over["algo"], strict=True)) == [
+        ("hard", algo) for algo in [*algos, "expert", "random"]]
+    image = matplotlib.image.imread(out / "hitting_vs_difficulty.png")
+    assert image.ndim == 3 and min(image.shape[:2]) > 200
 
     # the same command again trains nothing: every run is done, the outputs are rewritten
     assert main(argv) == 0
-    assert f"{2 * len(algos)} runs: {2 * len(algos)} done (skipped)" in capsys.readouterr().out
+    assert "to start" not in capsys.readouterr().out
+
+    # a fresh clone: the small files alone, no checkpoint, rebuild every CSV byte for byte
+    clone_runs, clone_out = tmp_path / "clone_runs", tmp_path / "clone_out"
+    _copy_committed(runs, clone_runs)
+    assert main([*argv[:argv.index("--runs")], "--runs", str(clone_runs), "--out", str(clone_out),
+                 "--boot", "200", "--analyse-only"]) == 0
+    assert "to start" not in capsys.readouterr().out
+    csvs = sorted(p.relative_to(out) for p in out.rglob("*.csv"))
+    assert len(csvs) == 5  # hard/{hitting_times,summary,diagnostics,landscape}.csv and summary.csv
+    for name in csvs:
+        assert (clone_out / name).read_bytes() == (out / name).read_bytes(), name
 
 
-def test_analyse_only_without_runs_writes_tables_of_references(tmp_path, capsys):
+def test_analyse_only_without_runs_writes_nothing(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["study", "three-ring", "--budget", "smoke", "--algos", "dreamerv3", "--seeds", "1",
                  "--runs", str(tmp_path / "runs"), "--out", str(out), "--boot", "50", "--analyse-only"]) == 0
-    assert "left out (not done): dreamerv3/seed_0 (missing)" in capsys.readouterr().out
-    hits = pd.read_csv(out / "hitting_times.csv")
-    assert set(hits["algo"]) == {"expert", "random"}
-    text = (out / "summary.md").read_text()
-    assert "Runs not in these tables (not done): dreamerv3/seed_0 (missing)" in text
-    assert "No ratio" in text
+    assert "difficulty hard: no done runs, so its tables are not written" in capsys.readouterr().out
+    assert not out.exists()  # committed tables of a level are never replaced by reference-only ones
