@@ -1,8 +1,6 @@
 """The ``smoke`` budget end to end: sweep, references, tables and figures (about a minute on 2 cores), and
 ``--analyse-only`` on the files git keeps of the runs rebuilding the same CSVs byte for byte."""
 
-import shutil
-
 import matplotlib.image
 import pandas as pd
 
@@ -11,15 +9,7 @@ from md_bench.cli import main
 from md_bench.study.diagnostics import DIAGNOSTIC_COLUMNS
 from md_bench.study.hitting import HITTING_COLUMNS
 from md_bench.study.report import DIFFICULTY_COLUMNS, SUMMARY_CSV_COLUMNS
-
-#: What .gitignore keeps out of a committed run directory (checkpoints, replay, locks, launcher logs).
-NOT_COMMITTED = ("checkpoint", "checkpoint.old", "replay", "tb", "videos", "lock", "lock.json", "launch.log",
-                 ".sweeps")
-
-
-def _copy_committed(runs, to):
-    """The run directories as a fresh clone has them: only the small files."""
-    shutil.copytree(runs, to, ignore=lambda _, names: [n for n in names if n in NOT_COMMITTED])
+from tests.study.committed import copy_committed
 
 
 def _has(algo):
@@ -86,7 +76,7 @@ def test_smoke_budget_end_to_end(tmp_path, capsys, monkeypatch):
 
     # a fresh clone: the small files alone, no checkpoint, rebuild every CSV byte for byte
     clone_runs, clone_out = tmp_path / "clone_runs", tmp_path / "clone_out"
-    _copy_committed(runs, clone_runs)
+    copy_committed(runs, clone_runs)
     assert main([*argv[:argv.index("--runs")], "--runs", str(clone_runs), "--out", str(clone_out),
                  "--boot", "200", "--analyse-only"]) == 0
     assert "to start" not in capsys.readouterr().out
