@@ -17,7 +17,7 @@ from md_bench.study.landscape import GATEWAY_RADIUS, gateway_distance, ring_mask
 from md_bench.study.rundata import RunData
 from md_envs.three_ring.geometry import RingGeometry
 
-__all__ = ["DIAGNOSTIC_COLUMNS", "METRIC_KEYS", "run_diagnostics"]
+__all__ = ["DIAGNOSTIC_COLUMNS", "METRIC_KEYS", "mean_diagnostics", "run_diagnostics"]
 
 #: metrics.jsonl key -> column: Psi of generated states and of replayed negatives for the same anchors,
 #: and the self-consistency error ||p(z|s) - p(z|Enc(Dec(s)))|| of generated and of imagined states.
