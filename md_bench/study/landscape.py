@@ -188,7 +188,13 @@ def landscape_of(run_dir: Path, env_steps: int) -> Landscape | None:
         land = read_landscape(path)
         if land.env_step == env_steps:
             return land
-    land = compute_landscape(run_dir)
+    try:
+        land = compute_landscape(run_dir)
+    except Exception as error:  # e.g. a checkpoint written by another md-bench version's agent
+        detail = str(error).strip().splitlines()[0] if str(error).strip() else ""
+        print(f"landscape: {run_dir}: its checkpoint cannot be evaluated here ({type(error).__name__}: "
+              f"{detail}); {'the saved map is used' if path.exists() else 'no map for this run'}")
+        land = None
     if land is None:
         return read_landscape(path) if path.exists() else None
     write_landscape(path, land)
