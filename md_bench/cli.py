@@ -53,7 +53,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return launch.run_sweep(args, overrides)
     if args.seed is not None:
         overrides.append(f"run.seed={args.seed}")
-    cfg = resolve_config(args.algo, args.preset, args.env, overrides)
+    cfg = resolve_config(args.algo, args.preset or "tiny", args.env, overrides)
     if args.dry_run:
         print(json.dumps(cfg.to_dict(), indent=2))
         return 0
@@ -111,7 +111,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--env", default="three_ring", help="suite task (walker_walk, three_ring, ...) or Gymnasium id"
     )
-    run.add_argument("--preset", default="tiny", help="tiny (CPU), small, paper (default: tiny)")
+    run.add_argument("--preset", help="tiny (CPU), small, dmc (DreamerV3's DMC configuration), paper (the "
+                     "MD paper's table); default: tiny, and for a sweep over DMC tasks each algo's own")
     run.add_argument("--steps", type=int, help="budget in env steps (frames after action repeat)")
     run.add_argument("--seed", type=int, help="run seed (default 0)")
     run.add_argument("--device", help="auto, cpu, cuda or cuda:N (default auto)")

@@ -15,7 +15,7 @@ from md_bench.cli import main
         (["envs", "--suite", "nope"], "unknown suite 'nope'; allowed: dmc20, three-ring"),
         (["run", "--algo", "nope", "--dry-run"], "unknown algo 'nope'"),
         (["run", "--env", "nope", "--dry-run"], "unknown env 'nope'"),
-        (["run", "--preset", "huge", "--dry-run"], "unknown preset 'huge'; allowed: tiny, small, paper"),
+        (["run", "--preset", "huge", "--dry-run"], "unknown preset 'huge'; allowed: tiny, small, dmc, paper"),
         (["run", "--set", "agent.nope=1", "--dry-run"], "unknown config key 'agent.nope'"),
         (
             ["run", "--set", "run.steps=many", "--dry-run"],

@@ -15,8 +15,10 @@ class ActionRepeat(gym.Wrapper):
 
     Stops early at ``terminated`` or ``truncated``: stepping a dm_control env past its last frame makes it
     reset silently, so the episode end has to surface on the agent step where it happened. The
-    ``action_repeat`` attribute (``env.get_wrapper_attr("action_repeat")``) lets the training loop count
-    env steps = agent steps x action repeat. The info dict is that of the last frame.
+    ``action_repeat`` attribute (``env.get_wrapper_attr("action_repeat")``) tells the training loop the
+    repeat; ``info["frames"]`` is the number of frames this step really took (fewer than the repeat when the
+    episode ended early: a 1000-frame episode at repeat 3 is 333 full steps and one of 1 frame, so counting
+    the repeat would give 1002). The info dict is otherwise that of the last frame.
     """
 
     def __init__(self, env: gym.Env, action_repeat: int):
@@ -27,13 +29,14 @@ class ActionRepeat(gym.Wrapper):
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         """Step ``action_repeat`` frames (fewer if the episode ends) and return the summed reward."""
-        total = 0.0
-        for _ in range(self.action_repeat):
+        total, frames = 0.0, 0
+        while frames < self.action_repeat:
             obs, reward, terminated, truncated, info = self.env.step(action)
             total += float(reward)
+            frames += 1
             if terminated or truncated:
                 break
-        return obs, total, terminated, truncated, info
+        return obs, total, terminated, truncated, {**info, "frames": frames}
 
 
 class NormalizeAction(gym.ActionWrapper):

@@ -7,21 +7,25 @@ configuration. Everything V2 does differently is a config value of the shared mo
 
 - world model: 32 x 32 categoricals without unimix, deter = hidden = 200, zero initial state, ELU layers
   without LayerNorm (the GRU keeps its LayerNorm), no action scaling; CNN depth 48 with unpadded ("valid")
-  convs, the decoder from a 1 x 1 x 1536 grid with kernels 5, 5, 6, 6; Normal(mu, 1) image likelihood,
-  MSE vector decoder and reward head (no symlog, no two-hot), no continue head on DMC;
+  convs, the decoder from a 1 x 1 x 1536 grid with kernels 5, 5, 6, 6; Normal(mu, 1) likelihoods for the
+  image and the reward head (V2's ``dist: mse`` is ``tfd.Normal(out, 1.0)``; MSE vector decoder, no symlog,
+  no two-hot), loss scales 1, no continue head on DMC;
 - KL balancing 0.8: loss = 0.8 max(mean KL(sg(post) || prior), 1) + 0.2 max(mean KL(post || sg(prior)), 1),
   i.e. ``kl.dyn_scale=0.8 rep_scale=0.2 free_mode=mean`` (V2's KL scale 1 and free nats 1 on the mean);
-- actor-critic: TruncNormal(tanh mu, 2 sigmoid(x / 2) + 0.1) actor by dynamics backpropagation, entropy
-  1e-4; MSE critic with a slow target copied every 100 updates that also bootstraps the lambda-returns;
-  no return normalisation; discount 0.99, lambda 0.95, horizon 15;
-- Adam (eps 1e-5, clip 100, V2's weight decay 1e-6 per step) with lr 3e-4 (model), 8e-5 (actor, critic).
+- actor-critic: TruncNormal(tanh mu, 2 sigmoid(x / 2) + 0.1) actor by dynamics backpropagation of
+  -(lambda-return) (no baseline), entropy 1e-4; Normal(mu, 1) critic with a slow target copied every
+  100 updates that also bootstraps the lambda-returns; no return normalisation; discount 0.99, lambda 0.95,
+  horizon 15;
+- Adam (eps 1e-5, clip 100, V2's weight decay 1e-6 per step) with lr 3e-4 (model), 8e-5 (actor, critic);
+- run schedule (``V2_SCHEDULE``): batch 16 x 50, one update every 5 policy steps, prefill 1000, 100
+  pretraining updates.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 from md_bench.errors import UserError
 from md_bench.nn.optim import OptimConfig
@@ -30,9 +34,19 @@ from .base import check_choices, check_learner
 from .dreamerv3 import CHOICES as _V3_CHOICES
 from .dreamerv3 import DreamerV3, DreamerV3Config
 
-__all__ = ["CHOICES", "PRESETS", "DreamerV2", "DreamerV2Config", "v2_optim"]
+__all__ = ["CHOICES", "PRESETS", "V2_PRESET_NOTES", "V2_SCHEDULE", "DreamerV2", "DreamerV2Config", "apply_v2",
+           "v2_optim"]
 
-PRESETS = ("tiny", "small", "paper")
+PRESETS = ("tiny", "small", "dmc", "paper")
+
+#: V2's DMC run schedule (configs.yaml ``dataset: {batch: 16, length: 50}``, ``train_every: 5``, and
+#: ``dmc_vision: prefill: 1000, pretrain: 100``). train.py counts ``train_every`` and ``prefill`` in driver
+#: steps, i.e. policy steps (the action repeat is inside the env; only the logger multiplies by it), so one
+#: update of 16 x 50 every 5 policy steps is a train ratio of 800 / 5 = 160 replayed steps per policy step.
+V2_SCHEDULE = ("replay.batch_size=16", "replay.batch_length=50", "run.train_ratio=160", "run.prefill=1000",
+               "run.pretrain=100")
+_DMC = "DreamerV2's DMC configuration (dmc_vision: MLPs 4 x 400, RSSM deter/hidden 200, CNN depth 48)"
+V2_PRESET_NOTES = {"tiny": "CPU smoke sizes", "small": _DMC, "dmc": _DMC, "paper": _DMC}
 
 CHOICES: dict[str, tuple[str, ...]] = {**_V3_CHOICES, "actor_critic.actor.dist": ("normal", "trunc_normal")}
 
@@ -64,15 +78,17 @@ def apply_v2(cfg: DreamerV3Config, name: str) -> None:
                                      cnn_padding="valid", cnn_start_channels=32 * depth, mlp_units=units,
                                      mlp_layers=layers,
                                      image_dist="gaussian", vector_dist="mse", outscale=1.0, **style)
-    wm.reward = dataclasses.replace(wm.reward, units=units, layers=layers, dist="mse", outscale=1.0, **style)
+    wm.reward = dataclasses.replace(wm.reward, units=units, layers=layers, dist="gaussian", outscale=1.0,
+                                    **style)
     wm.cont = dataclasses.replace(wm.cont, units=units, layers=layers, **style)
     wm.use_cont = False  # DMC: pred_discount False, constant discount
     wm.kl = dataclasses.replace(wm.kl, dyn_scale=0.8, rep_scale=0.2, free=1.0, free_mode="mean")
     wm.optim = v2_optim(3e-4)
     ac.actor = dataclasses.replace(ac.actor, units=units, layers=layers, outscale=1.0, dist="trunc_normal",
                                    min_std=0.1, unimix=0.0, entropy=1e-4, grad_cont="backprop",
-                                   grad_disc="reinforce", **style)
-    ac.critic = dataclasses.replace(ac.critic, units=units, layers=layers, dist="mse", outscale=1.0, **style)
+                                   grad_disc="reinforce", baseline=False, **style)
+    ac.critic = dataclasses.replace(ac.critic, units=units, layers=layers, dist="gaussian", outscale=1.0,
+                                    **style)
     ac.horizon, ac.discount, ac.lam = 15, 0.99, 0.95
     ac.slow_target, ac.slow_fraction, ac.slow_every, ac.slowreg = True, 1.0, 100, 0.0
     ac.retnorm = "none"
@@ -83,6 +99,10 @@ def apply_v2(cfg: DreamerV3Config, name: str) -> None:
 class DreamerV2Config(DreamerV3Config):
     """DreamerV2 agent config: the DreamerV3 fields with V2's values (batch and train ratio: run config)."""
 
+    REFERENCE_PRESET: ClassVar[str] = "dmc"  # V2's one DMC configuration (``dmc_vision``)
+    SCHEDULE: ClassVar[tuple[str, ...]] = V2_SCHEDULE
+    PRESET_NOTES: ClassVar[dict[str, str]] = V2_PRESET_NOTES
+
     def validate(self) -> None:
         """Raise UserError for a choice outside its allowed values."""
         check_choices(self, CHOICES)
@@ -90,7 +110,7 @@ class DreamerV2Config(DreamerV3Config):
 
     @classmethod
     def preset(cls, name: str) -> DreamerV2Config:
-        """``tiny`` (CPU tests), or V2's DMC configuration (``small`` and ``paper``: V2 has one DMC size)."""
+        """``tiny`` (CPU tests), or V2's DMC configuration (``dmc``, ``small``, ``paper``: one DMC size)."""
         cfg = cls()
         apply_v2(cfg, name)
         cfg.validate()

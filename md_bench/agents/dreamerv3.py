@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import torch
 from torch import nn
@@ -24,9 +24,20 @@ from md_bench.nn.world_model import WorldModel, WorldModelConfig, WorldModelOutp
 
 from .base import PolicyState, check_choices, check_learner, decoded_starts, predicted_reward, zero_latent
 
-__all__ = ["CHOICES", "PRESETS", "DreamerV3", "DreamerV3Config"]
+__all__ = ["CHOICES", "PRESETS", "V3_PRESET_NOTES", "V3_SCHEDULE", "DreamerV3", "DreamerV3Config"]
 
-PRESETS = ("tiny", "small", "paper")
+PRESETS = ("tiny", "small", "dmc", "paper")
+
+#: V3-23's DMC run schedule (configs.yaml ``batch_size: 16``, ``batch_length: 64``, ``dmc_vision:
+#: run.train_ratio: 512``; embodied/run/train.py prefills until ``len(replay) >= batch_steps`` = 1024 and
+#: trains at once, no pretraining updates). Applied to every preset but ``tiny`` (training/config.py).
+V3_SCHEDULE = ("replay.batch_size=16", "replay.batch_length=64", "run.train_ratio=512", "run.prefill=1024",
+               "run.pretrain=0")
+
+_DMC = "DreamerV3's DMC configuration (V3-23 dmc_vision: MLPs 2 x 512, RSSM deter/hidden 512, CNN depth 32)"
+#: What each preset is, for the sweep's --dry-run.
+V3_PRESET_NOTES = {"tiny": "CPU smoke sizes", "small": _DMC, "dmc": _DMC,
+                   "paper": "the MD paper's table (heads 5 x 1024, RSSM hidden 1024, actor/critic 2 x 1024)"}
 
 CHOICES = {
     "precision": PRECISIONS,
@@ -38,7 +49,7 @@ CHOICES = {
     "world_model.decoder.vector_dist": ("mse", "symlog_mse", "gaussian"),
     "world_model.reward.dist": HEAD_DISTS,
     "world_model.optim.kind": ("adam", "laprop"),
-    "actor_critic.critic.dist": ("symlog_twohot", "symexp_twohot", "mse", "symlog_mse"),
+    "actor_critic.critic.dist": ("symlog_twohot", "symexp_twohot", "mse", "symlog_mse", "gaussian"),
     "actor_critic.actor.grad_cont": ("backprop", "reinforce"),
     "actor_critic.actor.grad_disc": ("backprop", "reinforce"),
     "actor_critic.imag_cont": ("mode", "mean"),
@@ -52,6 +63,10 @@ CHOICES = {
 class DreamerV3Config:
     """DreamerV3 agent config; batch size/length and the train ratio belong to the run config."""
 
+    REFERENCE_PRESET: ClassVar[str] = "dmc"  # the published DreamerV3 DMC curves' size (V3-23 dmc_vision)
+    SCHEDULE: ClassVar[tuple[str, ...]] = V3_SCHEDULE  # run/replay values of its reference protocol
+    PRESET_NOTES: ClassVar[dict[str, str]] = V3_PRESET_NOTES
+
     world_model: WorldModelConfig = field(default_factory=WorldModelConfig)  # encoder, RSSM, heads, KL, optim
     actor_critic: ActorCriticConfig = field(default_factory=ActorCriticConfig)  # imagination learner
     precision: str = "fp32"  # "fp32", or "bf16" autocast of matmuls/convs (norms, losses stay fp32)
@@ -63,7 +78,11 @@ class DreamerV3Config:
 
     @classmethod
     def preset(cls, name: str) -> DreamerV3Config:
-        """``tiny`` (CPU tests), ``small`` (V3-23 small, the DMC default) or ``paper`` (the paper's table)."""
+        """``tiny`` (CPU tests), ``dmc`` = ``small`` (V3-23 dmc_vision) or ``paper`` (the MD paper's table).
+
+        dmc_vision: 2 x 512 MLPs, RSSM deter and hidden 512, CNN depth 32; paper: 5 x 1024 heads, RSSM hidden
+        1024, actor and critic 2 x 1024.
+        """
         if name not in PRESETS:
             raise UserError(f"unknown preset {name!r}; allowed: {', '.join(PRESETS)}")
         cfg = cls()

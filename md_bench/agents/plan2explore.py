@@ -1,4 +1,6 @@
-"""Plan2Explore (Sekar et al. 2020) on the DreamerV2 backbone, as in danijar/dreamerv2's ``expl.py``.
+"""Plan2Explore (Sekar et al. 2020) on the V2 backbone (``plan2explore``) and on V3's (``plan2explore_v3``).
+
+``plan2explore`` follows danijar/dreamerv2's ``expl.py``, ``plan2explore_v3`` danijar/dreamerv3's 2023 code.
 
 One world model, an ensemble of one-step predictors (:mod:`md_bench.nn.ensemble`) and two imagination
 learners from the same posterior starts: the *exploration* actor-critic maximises the ensemble's
@@ -13,6 +15,12 @@ one evaluated: ``act(..., mode=True)``, the path of the evaluation loop, always 
 Switches: ``acting="task"`` or ``"mix"`` (per episode), ``explore_until`` (few-shot: the task policy acts
 after that many policy steps) and ``reward_free_until`` (zero-shot: rewards hidden from the agent for that
 many updates, so the task policy is learnt only afterwards, from data the exploration policy collected).
+
+The two registered variants differ in backbone and in the explorer's reward (docs/baselines.md):
+``plan2explore`` (V2 ``expl_intr_scale: 1.0``, ``expl_extr_scale: 0.0``) explores on the disagreement
+alone, summed into one critic; ``plan2explore_v3`` (V3-23 ``expl_rewards: {extr: 1.0, disag: 0.1}``,
+``behaviors.py`` ``Explore``) gives the explorer one critic and one return normaliser per reward, the
+advantages weighted 1.0 / 1.1 and 0.1 / 1.1 (``explore_critics="separate"``).
 """
 
 from __future__ import annotations
@@ -22,7 +30,7 @@ import copy
 import dataclasses
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import torch
 from torch import nn
@@ -30,18 +38,21 @@ from torch import nn
 from md_bench.errors import UserError
 from md_bench.nn.actor_critic import ActorCritic, ActorCriticConfig, Trajectory
 from md_bench.nn.ensemble import DISAGREEMENTS, ENSEMBLE_TARGETS, Ensemble, EnsembleConfig
-from md_bench.nn.optim import Optimizer
+from md_bench.nn.optim import OptimConfig, Optimizer
 from md_bench.nn.precision import autocast
 from md_bench.nn.rssm import LatentState
 from md_bench.nn.world_model import WorldModel, WorldModelConfig, WorldModelOutput
 
 from .base import check_choices, check_learner, decoded_starts, predicted_reward, zero_latent
 from .dreamerv2 import CHOICES as _V2_CHOICES
-from .dreamerv2 import DreamerV2Config
+from .dreamerv2 import V2_PRESET_NOTES, V2_SCHEDULE, DreamerV2Config
+from .dreamerv3 import V3_PRESET_NOTES, V3_SCHEDULE, DreamerV3Config
 
-__all__ = ["ACTING", "ExplorePolicyState", "Plan2Explore", "Plan2ExploreConfig"]
+__all__ = ["ACTING", "EXPLORE_CRITICS", "ExplorePolicyState", "Plan2Explore", "Plan2ExploreConfig",
+           "Plan2ExploreV3Config"]
 
 ACTING = ("explore", "task", "mix")
+EXPLORE_CRITICS = ("summed", "separate")
 
 
 def _choices() -> dict[str, tuple[str, ...]]:
@@ -49,7 +60,7 @@ def _choices() -> dict[str, tuple[str, ...]]:
     for learner in ("task", "explore"):
         choices.update({f"{learner}.{k.removeprefix('actor_critic.')}": v for k, v in _V2_CHOICES.items()
                         if k.startswith("actor_critic.")})
-    choices.update({"acting": ACTING, "ensemble.target": ENSEMBLE_TARGETS,
+    choices.update({"acting": ACTING, "explore_critics": EXPLORE_CRITICS, "ensemble.target": ENSEMBLE_TARGETS,
                     "ensemble.disagreement": DISAGREEMENTS, "ensemble.norm": ("none", "layer"),
                     "ensemble.act": ("elu", "silu")})
     return choices
@@ -59,12 +70,17 @@ def _choices() -> dict[str, tuple[str, ...]]:
 class Plan2ExploreConfig:
     """Plan2Explore agent config (danijar/dreamerv2 ``expl_behavior: Plan2Explore`` on its DMC settings)."""
 
+    REFERENCE_PRESET: ClassVar[str] = "dmc"  # DreamerV2's DMC configuration
+    SCHEDULE: ClassVar[tuple[str, ...]] = V2_SCHEDULE  # danijar/dreamerv2's DMC run schedule
+    PRESET_NOTES: ClassVar[dict[str, str]] = V2_PRESET_NOTES
+
     world_model: WorldModelConfig = field(default_factory=WorldModelConfig)  # DreamerV2's world model
     task: ActorCriticConfig = field(default_factory=ActorCriticConfig)  # on the reward head (evaluated)
     explore: ActorCriticConfig = field(default_factory=ActorCriticConfig)  # learner on the disagreement
     ensemble: EnsembleConfig = field(default_factory=EnsembleConfig)  # one-step predictors
     intr_scale: float = 1.0  # weight of the disagreement in the exploration reward (V2 ``expl_intr_scale``)
     extr_scale: float = 0.0  # weight of the reward head in the exploration reward (V2 ``expl_extr_scale``)
+    explore_critics: str = "summed"  # "summed": one critic on the weighted sum (V2); "separate" (V3-23)
     acting: str = "explore"  # who collects training data: "explore", "task", or "mix" (drawn per episode)
     mix_explore: float = 0.5  # acting="mix": probability that an episode is collected by the explorer
     explore_until: int = 0  # policy steps after which the task policy collects (few-shot); 0: never
@@ -82,6 +98,23 @@ class Plan2ExploreConfig:
             raise UserError("agent.mix_explore must be in [0, 1]")
         if self.explore_until < 0 or self.reward_free_until < 0:
             raise UserError("agent.explore_until and agent.reward_free_until must be >= 0")
+        if min(self.intr_scale, self.extr_scale) < 0 or self.intr_scale + self.extr_scale == 0:
+            raise UserError("agent.intr_scale and agent.extr_scale must be >= 0, not both 0")
+
+    def curve_policies(self) -> dict[str, str]:
+        """Which policy each curve of a run comes from (run.json ``curves``)."""
+        collects = {"explore": "sampled exploration policy", "task": "sampled task policy",
+                    "mix": f"sampled exploration policy with probability {self.mix_explore:g} per episode, "
+                           "else the task policy"}[self.acting]
+        if self.explore_until:
+            collects += f"; the task policy after {self.explore_until} policy steps"
+        return {"eval.csv": "mode of the task policy", "scores.csv": collects}
+
+    def explore_rewards(self) -> dict[str, float]:
+        """The exploration learner's reward streams and weights: one summed stream, or one per reward."""
+        if self.explore_critics == "summed":
+            return {"intr": 1.0}
+        return {k: v for k, v in (("extr", self.extr_scale), ("intr", self.intr_scale)) if v}
 
     @classmethod
     def preset(cls, name: str) -> Plan2ExploreConfig:
@@ -92,6 +125,37 @@ class Plan2ExploreConfig:
             ensemble = dataclasses.replace(ensemble, members=4, units=64, layers=1)
         cfg = cls(world_model=v2.world_model, task=v2.actor_critic, explore=copy.deepcopy(v2.actor_critic),
                   ensemble=ensemble)
+        cfg.validate()
+        return cfg
+
+
+@dataclass
+class Plan2ExploreV3Config(Plan2ExploreConfig):
+    """Plan2Explore of danijar/dreamerv3's 2023 code (``expl_behavior: Explore``) on the V3 backbone.
+
+    World model and task learner are DreamerV3's preset; the explorer is a V3 learner with separate
+    ``extr`` (1.0) and ``disag`` (0.1) critics (``expl_rewards``); the ensemble is ``disag_models: 8`` of
+    ``disag_head`` (inputs deter, stoch, action; target stoch; LayerNorm + SiLU; 2 x 512 under dmc_vision's
+    layers/units overrides, the default 5 x 1024 at ``paper``) trained by ``expl_opt`` (Adam lr 1e-4,
+    eps 1e-5, clip 100). The explorer collects (``expl_until: 0``), the task policy is evaluated.
+    """
+
+    REFERENCE_PRESET: ClassVar[str] = "dmc"  # DreamerV3's DMC configuration
+    SCHEDULE: ClassVar[tuple[str, ...]] = V3_SCHEDULE
+    PRESET_NOTES: ClassVar[dict[str, str]] = V3_PRESET_NOTES
+
+    @classmethod
+    def preset(cls, name: str) -> Plan2ExploreV3Config:
+        """DreamerV3's preset for the world model and both learners, and V3-23's ensemble."""
+        v3 = DreamerV3Config.preset(name)
+        size = {"tiny": dict(members=4, units=64, layers=1), "paper": dict(units=1024, layers=5)}.get(
+            name, dict(units=512, layers=2))
+        ensemble = EnsembleConfig(**{"members": 8, **size}, norm="layer", act="silu", target="stoch",
+                                  action_cond=True, disagreement="std",
+                                  optim=OptimConfig(lr=1e-4, eps=1e-5, clip=100.0))
+        cfg = cls(world_model=v3.world_model, task=v3.actor_critic, explore=copy.deepcopy(v3.actor_critic),
+                  ensemble=ensemble, intr_scale=0.1, extr_scale=1.0, explore_critics="separate",
+                  precision=v3.precision)
         cfg.validate()
         return cfg
 
@@ -118,8 +182,8 @@ class Plan2Explore(nn.Module):
                              self.discrete)
         feat = self.wm.feat_dim
         self.ac = ActorCritic(cfg.task, feat, action_dim, self.discrete, precision=cfg.precision)
-        self.explore_ac = ActorCritic(cfg.explore, feat, action_dim, self.discrete, rewards={"intr": 1.0},
-                                      precision=cfg.precision)
+        self.explore_ac = ActorCritic(cfg.explore, feat, action_dim, self.discrete,
+                                      rewards=cfg.explore_rewards(), precision=cfg.precision)
         in_dim = feat + (action_dim if cfg.ensemble.action_cond else 0)
         self.ensemble = Ensemble(in_dim, self._target_dim(), cfg.ensemble)
         self.to(self.device)
@@ -216,8 +280,7 @@ class Plan2Explore(nn.Module):
         if not reward_free:
             _, task_metrics = self.ac.update(self.wm, start, start_cont, {"extr": self._task_reward})
             metrics.update(task_metrics)
-        _, explore_metrics = self.explore_ac.update(self.wm, start, start_cont,
-                                                    {"intr": self._explore_reward})
+        _, explore_metrics = self.explore_ac.update(self.wm, start, start_cont, self._explore_reward_fns())
         for key, value in explore_metrics.items():
             metrics[f"loss/explore_{key[5:]}" if key.startswith("loss/") else f"explore/{key}"] = value
         metrics["explore/reward_free"] = torch.tensor(float(reward_free), device=self.device)
@@ -250,9 +313,25 @@ class Plan2Explore(nn.Module):
         """The reward head's prediction at s_1..s_H: the reward of each imagined transition."""
         return predicted_reward(self.wm, traj.feat)
 
+    def _explore_reward_fns(self) -> dict[str, Any]:
+        """The exploration learner's reward functions, one per stream of ``explore_rewards()``."""
+        if self.cfg.explore_critics == "summed":
+            return {"intr": self._explore_reward}
+        fns = {"extr": self._hidden_or_task_reward, "intr": self._disagreement}
+        return {key: fns[key] for key in self.explore_ac.scales}
+
+    def _disagreement(self, traj: Trajectory) -> torch.Tensor:
+        """Disagreement at (s_t, a_t), t < H: the novelty of s_{t+1}, the reward of transition t -> t+1."""
+        return self.ensemble.reward(self._inputs(traj.feat[:-1], traj.action[:-1]))
+
+    def _hidden_or_task_reward(self, traj: Trajectory) -> torch.Tensor:
+        """The task reward, or zeros while rewards are hidden (zero-shot phase)."""
+        reward = self._task_reward(traj)
+        return torch.zeros_like(reward) if self.reward_free else reward
+
     def _explore_reward(self, traj: Trajectory) -> torch.Tensor:
-        """Disagreement at (s_t, a_t), t < H (the novelty of s_{t+1}) plus ``extr_scale`` x task reward."""
-        reward = self.cfg.intr_scale * self.ensemble.reward(self._inputs(traj.feat[:-1], traj.action[:-1]))
+        """``intr_scale`` x disagreement plus ``extr_scale`` x task reward, summed into one stream (V2)."""
+        reward = self.cfg.intr_scale * self._disagreement(traj)
         if self.cfg.extr_scale and not self.reward_free:
             reward = reward + self.cfg.extr_scale * self._task_reward(traj)
         return reward

@@ -14,6 +14,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
+import md_envs
 from md_bench.errors import EXIT_STOPPED, EXIT_USER_ERROR, UserError
 from md_bench.launch.plan import (
     PlannedRun,
@@ -26,6 +27,7 @@ from md_bench.launch.plan import (
     write_manifest,
 )
 from md_bench.launch.plugins import load_plugins
+from md_bench.training.config import describe_protocol
 
 __all__ = ["add_sweep_arguments", "is_sweep", "plan_sweep", "register", "run_sweep"]
 
@@ -105,13 +107,23 @@ def _seeds(args: argparse.Namespace) -> list[int]:
     return parse_seeds(args.seeds) if args.seeds is not None else [args.seed or 0]
 
 
+def _sweep_preset(args: argparse.Namespace, tasks: list[str]) -> str | None:
+    """The --preset given; else, for DMC tasks, None: each algo's reference preset and schedule."""
+    if args.preset:
+        return str(args.preset)
+    dmc = {spec.task for spec in md_envs.suite_tasks("dmc20")}
+    return None if set(tasks) <= dmc else "tiny"
+
+
 def plan_sweep(args: argparse.Namespace, overrides: list[str]) -> tuple[Path, list[PlannedRun]]:
     """Expand the sweep and classify each run by its directory (nothing is written)."""
     if getattr(args, "out", None):
         raise UserError("--out names one run's directory; a sweep puts its runs under --results DIR")
     load_plugins()
     root = Path(args.results).absolute()
-    specs = expand(parse_list(args.algo), _tasks(args), _seeds(args), args.preset, list(overrides), root)
+    tasks = _tasks(args)
+    specs = expand(parse_list(args.algo), tasks, _seeds(args), _sweep_preset(args, tasks), list(overrides),
+                   root)
     return root, [classify(spec, args.retry_failed) for spec in specs]
 
 
@@ -136,6 +148,11 @@ def _print_plan(root: Path, planned: list[PlannedRun]) -> None:
         if run.error:
             extra += f": {run.error}"
         print(f"  {run.state:<8} {run.spec.key:<{width}}{extra}")
+    first: dict[str, RunSpec] = {}
+    for run in planned:
+        first.setdefault(run.spec.algo, run.spec)
+    for algo, spec in first.items():
+        print(f"{algo}: {describe_protocol(spec.config())}")
     print(f"each run is: {planned[0].spec.command()}")
 
 

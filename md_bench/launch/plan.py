@@ -17,7 +17,7 @@ from typing import Any
 import md_envs
 from md_bench.errors import UserError
 from md_bench.launch.lock import Holder, holder
-from md_bench.training.config import ExperimentConfig, resolve_config
+from md_bench.training.config import ExperimentConfig, reference_preset, resolve_config
 from md_bench.training.run_dir import RunDir, atomic_write_text, check_same_config, default_run_dir
 
 __all__ = [
@@ -145,19 +145,24 @@ def resolve_tasks(suite: str | None, tasks: list[str]) -> list[str]:
     return list(dict.fromkeys(chosen))
 
 
-def expand(algos: list[str], tasks: list[str], seeds: list[int], preset: str, overrides: list[str],
+def expand(algos: list[str], tasks: list[str], seeds: list[int], preset: str | None, overrides: list[str],
            root: Path) -> list[RunSpec]:
-    """One ``RunSpec`` per (algo, task, seed), in that order; resolving each config checks every name."""
+    """One ``RunSpec`` per (algo, task, seed), in that order; resolving each config checks every name.
+
+    ``preset`` None gives each algo its own reference preset (``reference_preset``: DreamerV3's DMC
+    configuration for DreamerV3, the MD paper's table for Mind Dreamer, ...).
+    """
     if not algos:
         raise UserError("a sweep needs at least one algo (--algo md,dreamerv3)")
     specs: dict[Path, RunSpec] = {}
     for algo in algos:
+        algo_preset = preset or reference_preset(algo)
         for task in tasks:
             for seed in seeds:
-                cfg = resolve_config(algo, preset, task, [*overrides, f"run.seed={seed}"])
+                cfg = resolve_config(algo, algo_preset, task, [*overrides, f"run.seed={seed}"])
                 out = default_run_dir(cfg, root)
                 suite, canonical = out.relative_to(root).parts[:3:2]
-                specs.setdefault(out, RunSpec(algo, canonical, seed, preset, suite, out, cfg.run.steps,
+                specs.setdefault(out, RunSpec(algo, canonical, seed, algo_preset, suite, out, cfg.run.steps,
                                               tuple(overrides)))
     return list(specs.values())
 

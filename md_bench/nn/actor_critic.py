@@ -72,6 +72,7 @@ class ActorConfig:
     entropy: float = 3e-4  # entropy bonus eta (V3 Eq. 11)
     grad_cont: str = "backprop"  # Box actions: "backprop" through the dynamics (V3-23) or "reinforce" (V3-24)
     grad_disc: str = "reinforce"  # discrete actions: "reinforce" (straight-through "backprop" also works)
+    baseline: bool = True  # backprop objective: return - v(s_t) (V3-23 code) or, False, -return only (V2)
 
 
 def _ac_optim() -> OptimConfig:
@@ -177,14 +178,15 @@ class ActorCritic(nn.Module):
             critic_loss: torch.Tensor | float = 0.0
             metrics: dict[str, torch.Tensor] = {}
             total = sum(self.scales.values())
+            baseline = not backprop or cfg.actor.baseline  # REINFORCE always subtracts v(s_t)
             for key, reward_fn in reward_fns.items():
-                adv, loss, mets = self._critic_terms(key, traj, reward_fn(traj), weight)
+                adv, loss, mets = self._critic_terms(key, traj, reward_fn(traj), weight, baseline)
                 advantage = advantage + adv * (self.scales[key] / total)
                 critic_loss = critic_loss + loss
                 suffix = "" if len(self.scales) == 1 else f"_{key}"
                 metrics.update({f"{name}{suffix}": v for name, v in mets.items()})
             if backprop:  # V3 Eq. 11, dynamics backpropagation: maximise the normalised return directly
-                actor_term = -advantage
+                actor_term = -advantage  # V2 (baseline=False): -(lambda-return), V2 agent.py actor_loss
             else:  # REINFORCE with the normalised advantage as a constant
                 actor_term = -policy.log_prob(traj.action.detach())[:-1] * advantage.detach()
             entropy = policy.entropy()[:-1]
@@ -226,12 +228,12 @@ class ActorCritic(nn.Module):
         dist = self.actor.dist(torch.stack(raws)) if backprop else self.actor(feat.detach())
         return Trajectory(states, feat, actions, cont, weight), dist
 
-    def _critic_terms(self, key: str, traj: Trajectory, reward: torch.Tensor,
-                      weight: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
+    def _critic_terms(self, key: str, traj: Trajectory, reward: torch.Tensor, weight: torch.Tensor,
+                      baseline: bool) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
         """(advantage [H, N] normalised, critic loss, metrics) of one reward stream (V3 Eq. 7-10)."""
         norm = self.normalizers[key] if self.cfg.retnorm == "percentile" else None
         return critic_terms(self.critics[key], self.slow_critics[key], norm, traj, reward, weight,
-                            self.cfg.discount, self.cfg)
+                            self.cfg.discount, self.cfg, baseline=baseline)
 
     def _update_slow(self) -> None:
         for key, critic in self.critics.items():
@@ -251,12 +253,14 @@ class ActorCritic(nn.Module):
 
 def critic_terms(critic: Head, slow: Head, normalizer: PercentileNormalizer | None, traj: Trajectory,
                  reward: torch.Tensor, weight: torch.Tensor, discount: float,
-                 cfg: ActorCriticConfig) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
+                 cfg: ActorCriticConfig,
+                 baseline: bool = True) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
     """(advantage [H, N], critic loss, metrics) of a critic learned by lambda-returns (V3 Eq. 7-10).
 
     ``discount`` is the critic's own: gamma for values, gamma^2 for Mind Dreamer's uncertainty function U.
     The advantage is divided by the normaliser's scale (``None``: no normalisation, V2). ``cfg`` gives the
-    lambda, the bootstrap source (online or slow critic) and the slow-critic regulariser weight.
+    lambda, the bootstrap source (online or slow critic) and the slow-critic regulariser weight. Without
+    ``baseline`` the "advantage" is the normalised return itself (V2's dynamics-backprop objective).
     """
     horizon = reward.shape[0]
     assert reward.shape == traj.cont[1:].shape, f"reward {reward.shape} != [H, N] {traj.cont[1:].shape}"
@@ -265,7 +269,7 @@ def critic_terms(critic: Head, slow: Head, normalizer: PercentileNormalizer | No
     boot = slow(traj.feat).pred() if cfg.slow_target else value
     ret = lambda_return(reward.float(), boot, traj.cont[1:], discount, cfg.lam)
     scale = normalizer(ret)[1] if normalizer is not None else torch.ones((), device=ret.device)
-    adv = (ret - boot[:horizon]) / scale
+    adv = ((ret - boot[:horizon]) if baseline else ret) / scale
     dist = critic.dist(logits[:horizon])
     with torch.no_grad():
         slow_pred = slow(traj.feat[:horizon].detach()).pred()

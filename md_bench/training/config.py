@@ -19,11 +19,13 @@ __all__ = [
     "ExperimentConfig",
     "ReplayConfig",
     "RunConfig",
+    "describe_protocol",
     "make_config",
+    "reference_preset",
     "resolve_config",
 ]
 
-PRESETS = ("tiny", "small", "paper")
+PRESETS = ("tiny", "small", "dmc", "paper")
 
 
 @dataclass(frozen=True)
@@ -57,6 +59,7 @@ class RunConfig:
     device: str = "auto"  # auto | cpu | cuda | cuda:N
     train_ratio: float = 512.0  # replayed steps per policy step: updates per policy step = ratio / (B * T)
     prefill: int = 1024  # policy steps of uniformly random actions before the first update (V3-23)
+    pretrain: int = 0  # updates made once when the prefill ends, before the agent acts (V2 DMC: 100)
     eval_every: int = 10_000  # env steps between evaluations with the mode policy
     eval_episodes: int = 10
     checkpoint_every: int = 50_000  # env steps between checkpoints (one is also written at the end)
@@ -100,6 +103,7 @@ class ExperimentConfig:
             ),
             (self.run.train_ratio >= 0, "run.train_ratio must be >= 0"),
             (self.run.prefill >= 1, "run.prefill must be >= 1 (the first update needs data)"),
+            (self.run.pretrain >= 0, "run.pretrain must be >= 0"),
             (
                 self.run.eval_every > 0 and self.run.checkpoint_every > 0,
                 "run.eval_every and run.checkpoint_every must be positive",
@@ -182,6 +186,8 @@ _RUN_PRESETS: dict[str, dict[str, Any]] = {
     ),
     # DreamerV3 "small" (the V3-23 DMC default size) with the paper's schedule.
     "small": dict(replay=ReplayConfig(), run=RunConfig()),
+    # DreamerV3's DMC configuration (V3-23 dmc_vision); the run values come from the algo's SCHEDULE.
+    "dmc": dict(replay=ReplayConfig(), run=RunConfig()),
     # The paper's hyperparameter table (Appendix E): batch 16 x 64, train ratio 512, 1M env steps.
     "paper": dict(replay=ReplayConfig(), run=RunConfig()),
 }
@@ -212,11 +218,25 @@ def _check_env_name(task: str) -> None:
             raise UserError(str(error)) from None
 
 
+def reference_preset(algo: str) -> str:
+    """The preset of ``algo``'s own reference configuration (its config class's ``REFERENCE_PRESET``)."""
+    from md_bench import agents
+
+    _, config_cls = agents.get(algo)
+    return str(getattr(config_cls, "REFERENCE_PRESET", "paper"))
+
+
 def make_config(algo: str, preset: str, task: str) -> ExperimentConfig:
-    """The preset's full config for ``algo`` on ``task`` (before command-line overrides)."""
+    """The preset's full config for ``algo`` on ``task`` (before command-line overrides).
+
+    Every preset but ``tiny`` (the CPU smoke schedule, one for all algos) then takes the algo's own run
+    schedule, its config class's ``SCHEDULE`` overrides (batch, train ratio, prefill, pretraining updates),
+    so DreamerV2 trains on V2's schedule and DreamerV3 on V3's; ``--set`` overrides still come after.
+    """
     if preset not in _RUN_PRESETS:
         raise UserError(f"unknown preset {preset!r}; allowed: {', '.join(PRESETS)}")
     from md_bench import agents
+    from md_bench.config import apply_overrides
 
     _, config_cls = agents.get(algo)
     _check_env_name(task)
@@ -229,8 +249,22 @@ def make_config(algo: str, preset: str, task: str) -> ExperimentConfig:
         run=parts["run"],
         agent=config_cls.preset(preset),
     )
+    if preset != "tiny":
+        cfg = apply_overrides(cfg, getattr(config_cls, "SCHEDULE", ()))
     cfg.validate()
     return cfg
+
+
+def describe_protocol(cfg: ExperimentConfig) -> str:
+    """One line: the preset and the run schedule a run trains on (printed by the sweep's --dry-run)."""
+    replay, run = cfg.replay, cfg.run
+    per_step = run.train_ratio / (replay.batch_size * replay.batch_length)
+    every = f", one every {1 / per_step:g} policy steps" if 0 < per_step < 1 else ""
+    note = getattr(type(cfg.agent), "PRESET_NOTES", {}).get(cfg.preset)
+    preset = f"{cfg.preset} = {note}" if note else cfg.preset
+    return (f"preset {preset}; batch {replay.batch_size} x {replay.batch_length}, train ratio "
+            f"{run.train_ratio:g} = {per_step:g} updates per policy step{every}; prefill {run.prefill} "
+            f"policy steps, {run.pretrain} pretraining updates; {run.steps} env steps")
 
 
 def resolve_config(

@@ -94,11 +94,12 @@ class EnvPool:
                 out.is_first[i] = True
                 continue
             obs, reward, terminated, truncated, info = env.step(actions[i])
-            frames += self.action_repeat
+            taken = int(info.get("frames", self.action_repeat))  # ActionRepeat: fewer at an episode end
+            frames += taken
             out.obs[i], out.reward[i] = obs, reward
             out.is_last[i], out.is_terminal[i] = terminated or truncated, terminated
             self._returns[i] += reward
-            self._lengths[i] += self.action_repeat
+            self._lengths[i] += taken
             if out.is_last[i]:
                 stats = dict(info.get("episode_stats", {}))
                 episodes.append(Episode(i, float(self._returns[i]), int(self._lengths[i]), stats))

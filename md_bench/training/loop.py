@@ -37,6 +37,7 @@ from md_bench.training.run_dir import (
     RESUMABLE_KEYS,
     RunDir,
     check_same_config,
+    curves,
     default_run_dir,
     save_npz_atomic,
     suite_and_task,
@@ -238,7 +239,8 @@ class _Trainer:
         past_prefill = self.counters.policy_steps - cfg.run.prefill
         if past_prefill < 0:
             return 0
-        return int(past_prefill * cfg.run.train_ratio // (cfg.replay.batch_size * cfg.replay.batch_length))
+        ratio = int(past_prefill * cfg.run.train_ratio // (cfg.replay.batch_size * cfg.replay.batch_length))
+        return cfg.run.pretrain + ratio  # run.pretrain updates once when the prefill ends (V2)
 
     def env_seeds(self) -> list[int]:
         return env_seeds(self.cfg.run.seed, self.counters.resumes, self.cfg.env.num_envs)
@@ -247,6 +249,7 @@ class _Trainer:
         cfg, c = self.cfg, self.counters
         pool = EnvPool(self.make_env, cfg.env.num_envs, self.env_seeds())
         policy_state = self.agent.init_policy_state(len(pool))
+        fresh = True  # the carry has seen no observation: its first act starts the posterior (is_first)
         while c.env_steps < cfg.run.steps:
             if stop.signal:
                 return "running"
@@ -256,10 +259,11 @@ class _Trainer:
             else:
                 action_t, policy_state = self.agent.act(
                     to_tensor(rows.obs, self.device),
-                    to_tensor(rows.is_first, self.device),
+                    to_tensor(rows.is_first | fresh, self.device),
                     policy_state,
                     mode=False,
                 )
+                fresh = False
                 actions = action_t.cpu().numpy()
             for i in range(len(pool)):
                 self.replay.add(
@@ -273,9 +277,9 @@ class _Trainer:
                         "is_terminal": rows.is_terminal[i],
                     },
                 )
-            _, frames, episodes = pool.step(actions)
-            c.env_steps += frames
-            c.policy_steps += frames // self.action_repeat
+            stepped, frames, episodes = pool.step(actions)
+            c.env_steps += frames  # frames really taken: an episode's last step may be cut short
+            c.policy_steps += int((~stepped.is_first).sum())  # envs that stepped (a reset row takes none)
             for episode in episodes:
                 c.episodes += 1
                 self.logs["scores.csv"].write(
@@ -483,6 +487,7 @@ def _train(
         "env_steps": trainer.counters.env_steps,
         "action_repeat": trainer.action_repeat,
         "device": str(trainer.device),
+        "curves": curves(cfg),
         "error": None,
     }
     if resumed_from is not None:

@@ -2,7 +2,8 @@
 
 Layout (``step`` is always env steps, i.e. frames after action repeat)::
 
-    run.json        algo, task, suite, seed, preset, config, versions, status, env_steps, budget
+    run.json        algo, task, suite, seed, preset, config, versions, status, env_steps, budget, curves
+                    (which file is the evaluation curve and which the training-episode curve)
     eval.csv        step,return,episodes,std,seed  (mode-policy evaluations; return is the mean)
     eval_checkpoint.csv  evaluations by ``md-bench eval`` (never truncated)
     videos/         evaluation and open-loop videos (run.video_every, run.openloop_every)
@@ -53,6 +54,7 @@ __all__ = [
     "atomic_write_text",
     "save_npz_atomic",
     "check_same_config",
+    "curves",
     "default_run_dir",
     "is_checkpoint",
     "restart_remedy",
@@ -307,8 +309,12 @@ def suite_and_task(name: str) -> tuple[str, str]:
 def check_same_config(
     path: Path, saved: dict[str, Any], cfg: ExperimentConfig, remedy: str = "another --out"
 ) -> None:
-    """Refuse to resume a run directory whose saved config differs from ``cfg`` (except RESUMABLE_KEYS)."""
-    changed = [d for d in diff(flatten(saved), flatten(cfg.to_dict())) if d[0] not in RESUMABLE_KEYS]
+    """Refuse to resume a run directory whose saved config differs from ``cfg`` (except RESUMABLE_KEYS).
+
+    Keys a run saved by an older version lacks count as their defaults (a field added since then).
+    """
+    changed = [d for d in diff(flatten(_with_defaults(saved)), flatten(cfg.to_dict()))
+               if d[0] not in RESUMABLE_KEYS]
     if changed:
         key, old, new = changed[0]
         more = f" and {len(changed) - 1} more" if len(changed) > 1 else ""
@@ -316,3 +322,36 @@ def check_same_config(
             f"{path} belongs to a different config ({key}: {old!r} there, {new!r} asked{more}); "
             f"use the same settings to resume it, or {remedy}"
         )
+
+
+def _with_defaults(saved: dict[str, Any]) -> dict[str, Any]:
+    """The saved config with missing keys filled by their defaults (unchanged if it does not parse)."""
+    from md_bench.training.config import ExperimentConfig
+
+    try:
+        return ExperimentConfig.from_dict(saved).to_dict()
+    except (UserError, TypeError, ValueError, AttributeError):
+        return saved
+
+
+#: What each curve of a run directory is (run.json ``curves``): the evaluation curve and the training one.
+CURVES = {
+    "eval.csv": {"curve": "evaluation", "policy": "mode",
+                 "episodes": "run.eval_episodes evaluation episodes every run.eval_every env steps"},
+    "scores.csv": {"curve": "training", "policy": "sampled",
+                   "episodes": "every training episode (DreamerV3's published DMC curves are these)"},
+}
+
+
+def curves(cfg: ExperimentConfig) -> dict[str, dict[str, str]]:
+    """run.json ``curves``: which file is the evaluation curve and which the training-episode curve.
+
+    The agent config may name the policies (``curve_policies()``, e.g. Plan2Explore's explorer collects
+    the training episodes while its task policy is evaluated).
+    """
+    out = {name: dict(fields) for name, fields in CURVES.items()}
+    named = getattr(cfg.agent, "curve_policies", None)
+    if callable(named):
+        for name, policy in named().items():
+            out[name]["policy"] = policy
+    return out

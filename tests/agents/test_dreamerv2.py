@@ -1,4 +1,5 @@
-"""DreamerV2: its presets, KL balancing, truncated-normal actor, slow critic copy and kill-and-resume."""
+"""DreamerV2: presets and schedule, KL balancing, losses by hand, truncated-normal actor, slow critic copy,
+kill-and-resume."""
 
 import math
 
@@ -33,9 +34,11 @@ def test_registry_and_v2_dmc_values():
     assert (rssm.norm, rssm.act, rssm.initial, rssm.action_clip) == ("none", "elu", "zeros", 0.0)
     assert (wm.kl.dyn_scale, wm.kl.rep_scale, wm.kl.free, wm.kl.free_mode) == (0.8, 0.2, 1.0, "mean")
     dists = (wm.decoder.image_dist, wm.decoder.vector_dist, wm.reward.dist, ac.critic.dist)
-    assert dists == ("gaussian", "mse", "mse", "mse") and not wm.use_cont
+    assert dists == ("gaussian", "mse", "gaussian", "gaussian") and not wm.use_cont  # V2 "mse": Normal(mu, 1)
+    assert (wm.rec_scale, wm.reward_scale) == (1.0, 1.0)  # V2 loss_scales: kl 1, reward 1, image 1
     assert (ac.actor.dist, ac.actor.entropy, ac.actor.grad_cont, ac.actor.layers, ac.actor.units) == (
         "trunc_normal", 1e-4, "backprop", 4, 400)
+    assert not ac.actor.baseline  # V2 dynamics backprop: -(lambda-return), no baseline
     slow = (ac.slow_target, ac.slow_every, ac.slow_fraction, ac.slowreg, ac.retnorm)
     assert slow == (True, 100, 1.0, 0.0, "none")
     assert (ac.discount, ac.lam, ac.horizon) == (0.99, 0.95, 15)
@@ -161,3 +164,45 @@ def test_dreamerv2_kill_and_resume(tmp_path, monkeypatch):
     assert extra["updates"] == meta["updates"]  # the counter went on from the checkpoint, not from 0
     actor_steps = {int(s["step"]) for s in agent["ac._extra_state"]["actor_opt"]["state"].values()}
     assert actor_steps == {meta["updates"]}  # Adam's moments were restored, not restarted
+
+
+def _constant_critic(ac, value):
+    """Critic and slow critic output ``value`` everywhere (zero output weights, bias = value)."""
+    with torch.no_grad():
+        for head in (*ac.critics.values(), *ac.slow_critics.values()):
+            head.out.weight.zero_()
+            head.out.bias.fill_(value)
+
+
+@pytest.mark.parametrize("baseline,expected", [(False, -2.5), (True, 0.5)])
+def test_v2_actor_loss_is_minus_the_lambda_return_by_hand(baseline, expected):
+    # H = 2, gamma = lambda = 0.5, rewards 1 then 2, every value 4, no continue head (c = 1), entropy off:
+    # R_1 = 2 + 0.5 * 4 = 4; R_0 = 1 + 0.5 * (0.5 * 4 + 0.5 * R_1) = 3; weights 1, 0.5.
+    # V2 (no baseline): -(1 * 3 + 0.5 * 4) / 2 = -2.5. With V3-23's baseline: -(1 * (3 - 4) + 0) / 2 = 0.5.
+    agent = make_agent(VECTOR, BOX, **{"actor_critic.horizon": 2, "actor_critic.discount": 0.5,
+                                       "actor_critic.lam": 0.5, "actor_critic.actor.entropy": 0.0,
+                                       "actor_critic.actor.baseline": baseline})
+    _constant_critic(agent.ac, 4.0)
+    out = agent.wm.loss(random_batch(VECTOR, BOX))
+    start = out.post.detach().map(lambda x: x.flatten(0, 1))
+    n = start.deter.shape[0]
+    rewards = torch.tensor([[1.0] * n, [2.0] * n])
+    _, metrics = agent.ac.update(agent.wm, start, torch.ones(n), {"extr": lambda traj: rewards})
+    assert math.isclose(float(metrics["loss/actor"]), expected, abs_tol=1e-5)
+    assert math.isclose(float(metrics["return/mean"]), 3.5, abs_tol=1e-5)
+    # critic: -log N(R; 4, 1) = 0.5 (R - 4)^2 + 0.5 log(2 pi), weighted 1 and 0.5, averaged over H = 2
+    c = 0.5 * math.log(2 * math.pi)
+    assert math.isclose(float(metrics["loss/critic"]), ((0.5 + c) + 0.5 * c) / 2, abs_tol=1e-5)
+
+
+def test_v2_reward_loss_is_the_normal_log_likelihood_by_hand():
+    agent = make_agent(VECTOR, BOX)
+    with torch.no_grad():
+        agent.wm.reward.out.weight.zero_()
+        agent.wm.reward.out.bias.fill_(0.5)
+    batch = random_batch(VECTOR, BOX)
+    metrics = agent.wm.loss(batch).metrics
+    r = batch["reward"]
+    expected = float((0.5 * (r - 0.5) ** 2).mean()) + 0.5 * math.log(2 * math.pi)  # -log N(r; 0.5, 1)
+    assert math.isclose(float(metrics["loss/reward"]), expected, rel_tol=1e-5)
+    assert not math.isclose(float(metrics["loss/reward"]), float(((r - 0.5) ** 2).mean()), rel_tol=1e-2)

@@ -53,7 +53,7 @@ def test_registry_and_presets():
     assert agents.get("dreamerv3") == (DreamerV3, DreamerV3Config)
     with pytest.raises(UserError, match="unknown algo 'dreamer'; known: dreamerv3"):
         agents.get("dreamer")
-    with pytest.raises(UserError, match="allowed: tiny, small, paper"):
+    with pytest.raises(UserError, match="allowed: tiny, small, dmc, paper"):
         DreamerV3Config.preset("large")
     small, paper = DreamerV3Config.preset("small"), DreamerV3Config.preset("paper")
     rssm = small.world_model.rssm

@@ -6,17 +6,20 @@ import pytest
 import torch
 
 from md_bench import agents
-from md_bench.agents.plan2explore import Plan2Explore, Plan2ExploreConfig
+from md_bench.agents.base import predicted_reward
+from md_bench.agents.dreamerv3 import DreamerV3Config
+from md_bench.agents.plan2explore import Plan2Explore, Plan2ExploreConfig, Plan2ExploreV3Config
 from md_bench.config import apply_overrides, from_dict, to_dict
 from md_bench.errors import UserError
+from md_bench.nn.actor_critic import Trajectory
 from tests.resume import kill_and_resume
 
 from .test_dreamerv3_agent import BOX, DISCRETE, IMAGE, VECTOR, random_batch, snapshot, unchanged
 
 
-def make_agent(obs_space=VECTOR, act_space=BOX, seed=0, **overrides):
+def make_agent(obs_space=VECTOR, act_space=BOX, seed=0, config_cls=Plan2ExploreConfig, **overrides):
     torch.manual_seed(seed)
-    cfg = apply_overrides(Plan2ExploreConfig.preset("tiny"), [f"{k}={v}" for k, v in overrides.items()])
+    cfg = apply_overrides(config_cls.preset("tiny"), [f"{k}={v}" for k, v in overrides.items()])
     return Plan2Explore(cfg, obs_space, act_space, torch.device("cpu"))
 
 
@@ -232,3 +235,81 @@ def test_plan2explore_kill_and_resume(tmp_path, monkeypatch):
                   sd["explore_ac._extra_state"]["critic_opt"]]
     for opt in optimisers:
         assert {int(s["step"]) for s in opt["state"].values()} == {updates}
+
+
+# --- the two variants: plan2explore (Sekar et al. on V2), plan2explore_v3 (DreamerV3's 2023 code) ---------
+
+
+def test_plan2explore_v3_is_dreamerv3s_2023_explorer():
+    assert agents.get("plan2explore_v3") == (Plan2Explore, Plan2ExploreV3Config)
+    cfg = Plan2ExploreV3Config.preset("dmc")
+    v3 = DreamerV3Config.preset("dmc")
+    assert cfg.world_model == v3.world_model and cfg.task == v3.actor_critic == cfg.explore  # V3 backbone
+    ens = cfg.ensemble
+    assert (ens.members, ens.layers, ens.units, ens.norm, ens.act, ens.target, ens.action_cond) == (
+        8, 2, 512, "layer", "silu", "stoch", True)  # disag_models 8, disag_head under dmc_vision
+    assert (ens.optim.lr, ens.optim.eps, ens.optim.clip, ens.disagreement) == (1e-4, 1e-5, 100.0, "std")
+    scales = (cfg.extr_scale, cfg.intr_scale, cfg.explore_critics, cfg.acting)
+    assert scales == (1.0, 0.1, "separate", "explore")  # expl_rewards {extr: 1.0, disag: 0.1}, expl_until 0
+    assert Plan2ExploreV3Config.preset("paper").ensemble.units == 1024  # V3-23's default disag_head
+    assert from_dict(Plan2ExploreV3Config, to_dict(cfg)) == cfg
+    v2 = Plan2ExploreConfig.preset("dmc")
+    assert (v2.extr_scale, v2.intr_scale, v2.explore_critics) == (0.0, 1.0, "summed")
+    with pytest.raises(UserError, match="intr_scale and agent.extr_scale must be >= 0, not both 0"):
+        apply_overrides(v2, ["intr_scale=0"])
+
+
+def _trajectory(agent, n=4, horizon=3):
+    start = agent.wm.rssm.initial(n)
+    actor = agent.explore_ac.actor
+    states, actions = agent.wm.imagine(start, lambda s: actor(s.feat().detach()).sample(), horizon)
+    return Trajectory(states, states.feat(), actions, torch.ones(horizon + 1, n), torch.ones(horizon + 1, n))
+
+
+@pytest.mark.parametrize("config_cls,streams", [(Plan2ExploreConfig, {"intr": 1.0}),
+                                                (Plan2ExploreV3Config, {"extr": 1.0, "intr": 0.1})])
+def test_which_explorer_critic_sees_which_reward(config_cls, streams):
+    agent = make_agent(config_cls=config_cls)
+    assert agent.explore_ac.scales == streams and set(agent.explore_ac.critics) == set(streams)
+    assert agent.ac.scales == {"extr": 1.0}  # the task learner: the reward head only, in both
+    traj = _trajectory(agent)
+    fns = agent._explore_reward_fns()
+    assert set(fns) == set(streams)
+    with torch.no_grad():
+        disag = agent.ensemble.reward(torch.cat([traj.feat[:-1], traj.action[:-1]], -1))
+        task = predicted_reward(agent.wm, traj.feat)
+        # V2: one critic on 1.0 x disagreement + 0.0 x reward head; V3-23: a critic per reward, their
+        # advantages weighted 1.0 / 1.1 and 0.1 / 1.1 by ActorCritic
+        torch.testing.assert_close(fns["intr"](traj), disag)
+        if "extr" in streams:
+            torch.testing.assert_close(fns["extr"](traj), task)
+
+
+def test_v3_explorer_extrinsic_critic_is_blind_to_the_ensemble():
+    data = random_batch(VECTOR, BOX)
+    runs = []
+    for noise in (0.0, 0.5):
+        agent = make_agent(config_cls=Plan2ExploreV3Config)
+        with torch.no_grad():
+            for p in agent.ensemble.parameters():
+                p.add_(noise * torch.randn_like(p))
+        torch.manual_seed(7)
+        runs.append((agent, agent.update(data)))
+    (a, ma), (b, mb) = runs
+
+    def equal(x, y):
+        return all(torch.equal(p, q) for p, q in zip(x.parameters(), y.parameters(), strict=True))
+
+    assert equal(a.wm, b.wm) and equal(a.ac, b.ac)  # world model and task learner: no disagreement
+    assert equal(a.explore_ac.critics["extr"], b.explore_ac.critics["extr"])  # the explorer's extr critic
+    assert not equal(a.explore_ac.critics["intr"], b.explore_ac.critics["intr"])  # sees the disagreement
+    assert not equal(a.explore_ac.actor, b.explore_ac.actor)  # the actor sees both
+    assert torch.equal(ma["explore/reward/imagined_extr"], mb["explore/reward/imagined_extr"])
+    assert not torch.equal(ma["explore/reward/imagined_intr"], mb["explore/reward/imagined_intr"])
+
+
+def test_run_json_says_which_policy_each_curve_comes_from():
+    curves = Plan2ExploreConfig.preset("tiny").curve_policies()
+    assert curves == {"eval.csv": "mode of the task policy", "scores.csv": "sampled exploration policy"}
+    few_shot = apply_overrides(Plan2ExploreConfig.preset("tiny"), ["explore_until=5000"]).curve_policies()
+    assert few_shot["scores.csv"] == "sampled exploration policy; the task policy after 5000 policy steps"
