@@ -19,7 +19,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import torch
 
@@ -82,7 +82,7 @@ class MDConfig:
     wm_every: int = 1  # world-model steps once every this many updates (1: as DreamerV3, a fair comparison)
     gen_every: int = 1  # generator steps once every this many updates
     diag_every: int = 10  # updates between self-consistency diagnostics (they decode 2 x anchors states)
-    relay_optim: OptimConfig = field(default_factory=_relay_optim)  # RVF and RUF
+    relay_optim: OptimConfig = field(default_factory=_relay_optim)  # RVF and RUF (one optimiser each)
     critic_optim: OptimConfig = field(default_factory=_relay_optim)  # U and the epistemic head
 
 
@@ -93,6 +93,8 @@ _CHOICES = {"contrast": ("infonce", "hinge"), "score_norm": ("none", "replay_std
 @dataclass
 class MindDreamerConfig(DreamerV3Config):
     """DreamerV3's config plus the ``md`` block."""
+
+    REFERENCE_PRESET: ClassVar[str] = "paper"  # the MD paper's hyperparameter table (App. E)
 
     md: MDConfig = field(default_factory=MDConfig)
 
@@ -154,6 +156,10 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "md_no_rvf": {"eta": 0.0},
     "md_no_ruf": {"beta": 0.0},
     "md_no_mf": {"cycle_scale": 0.0, "dyn_scale": 0.0},
+    # The paper read literally (docs/mind_dreamer.md): Algorithm 1 starts every imagination from generated
+    # states; Sec. 3.5 and App. D update the world model less often than G (every 2nd update, the smallest
+    # separation; the paper gives no number); Psi normalised by the replay negatives' std in InfoNCE.
+    "md_literal": {"gen_fraction": 1.0, "wm_every": 2, "score_norm": "replay_std"},
 }
 
 
@@ -173,7 +179,9 @@ class MindDreamer(DreamerV3):
         self.cross_pool, self.elite_pool = FifoPool(md.cross_pool, feat), ElitePool(md.elite_pool, feat)
         self.to(self.device)
         self.gen_opt = Optimizer(self.generator.parameters(), md.generator.optim)
-        self.relay_opt = Optimizer([*self.rvf.parameters(), *self.ruf.parameters()], md.relay_optim)
+        # One optimiser (and one global clip) each: RVF's returns and RUF's shocks have unrelated scales.
+        self.rvf_opt = Optimizer(self.rvf.parameters(), md.relay_optim)
+        self.ruf_opt = Optimizer(self.ruf.parameters(), md.relay_optim)
         self.uncertainty_opt = Optimizer(self.uncertainty.parameters(), md.critic_optim)
         self.epistemic_opt = Optimizer(self.epistemic.parameters(), md.critic_optim)
         weights = [md.weight_replay, md.weight_generated, md.weight_cross, md.weight_elite]  # order: POOLS
@@ -190,7 +198,7 @@ class MindDreamer(DreamerV3):
         uses_ruf = md.beta != 0.0
         with autocast(self.device, self.cfg.precision):
             if uses_ruf:
-                metrics.update(self._epistemic_step(flat, out.kl.flatten()))
+                metrics.update(self._epistemic_step(flat, out.kl.flatten(), batch["is_first"].flatten()))
             if self.updates % md.gen_every == 0:
                 metrics.update(self._generator_step(flat))
             start, generated = self._mixed_starts(flat)
@@ -210,9 +218,16 @@ class MindDreamer(DreamerV3):
         metrics["md/gen_share"] = generated.float().mean()
         return metrics
 
-    def _epistemic_step(self, flat: LatentState, kl: torch.Tensor) -> dict[str, torch.Tensor]:
-        """The head that supplies I in imagination learns the replay KL (as the reward head, rewards)."""
-        loss = self.epistemic(flat.feat()).loss(kl.float()).mean()
+    def _epistemic_step(self, flat: LatentState, kl: torch.Tensor,
+                        is_first: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The head that supplies I in imagination learns the replay KL (as the reward head, rewards).
+
+        Rows with ``is_first`` (episode starts and the forced first row of every replay window) are left
+        out: their prior comes from the initial state, so their KL is not a transition's shock.
+        """
+        keep = ~is_first.bool()
+        per_row = self.epistemic(flat.feat()).loss(kl.float())
+        loss = (per_row * keep).sum() / keep.sum().clamp(min=1)
         return {"loss/epistemic": loss.detach(), "md/shock": kl.float().mean(),
                 "grad_norm/epistemic": self.epistemic_opt.step(loss)}
 
@@ -230,14 +245,21 @@ class MindDreamer(DreamerV3):
         index = torch.randint(0, flat.deter.shape[0], (n,), device=self.device)
         return flat.map(lambda x: x[index])
 
-    def _negatives(self, flat: LatentState, gen_feat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Negative feats [M, F] shared by all anchors, and the pool index [M] of each (see ``POOLS``)."""
+    def _negatives(self, flat: LatentState,
+                   gen_feat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Negative feats [M, F] shared by all anchors, their pool index [M] (see ``POOLS``), and ``own``.
+
+        ``own`` [N, M] is True where a generated negative is that anchor's own positive (masked out).
+        """
         md = self.cfg.md
-        parts = [self._anchors(flat, md.neg_replay).feat(),
-                 gen_feat[torch.randint(0, gen_feat.shape[0], (md.neg_generated,), device=self.device)],
+        drawn = torch.randint(0, gen_feat.shape[0], (md.neg_generated,), device=self.device)
+        parts = [self._anchors(flat, md.neg_replay).feat(), gen_feat[drawn],
                  self.cross_pool.sample(md.neg_cross), self.elite_pool.sample(md.neg_elite)]
         pool = torch.cat([torch.full((p.shape[0],), i, device=self.device) for i, p in enumerate(parts)])
-        return torch.cat([p.to(gen_feat.dtype) for p in parts]), pool
+        source = torch.full_like(pool, -1)
+        source[pool == 1] = drawn
+        own = source[None] == torch.arange(gen_feat.shape[0], device=self.device)[:, None]
+        return torch.cat([p.to(gen_feat.dtype) for p in parts]), pool, own
 
     def _generator_step(self, flat: LatentState) -> dict[str, torch.Tensor]:
         """Contrastive score loss + L_mf on G's states from replayed anchors; only G's parameters move."""
@@ -246,12 +268,13 @@ class MindDreamer(DreamerV3):
         gen = self.generator(anchor)
         anchor_feat, gen_feat = anchor.feat(), gen.feat()
         pos = self.score(anchor_feat, gen_feat)
-        negs, pool = self._negatives(flat, gen_feat.detach())
+        negs, pool, own = self._negatives(flat, gen_feat.detach())
         with torch.no_grad():
             neg = self.score(anchor_feat[:, None], negs[None])  # [N, M]; negatives are a fixed baseline
             scale = torch.ones((), device=self.device)
             if md.score_norm == "replay_std":
                 scale = neg[:, pool == 0].std().clamp(min=1e-3)
+            neg = neg.masked_fill(own, -float("inf"))  # an anchor's own positive is no negative of it
         if md.contrast == "infonce":
             contrast = weighted_info_nce(pos / scale, neg / scale, self._pool_weights[pool], md.temperature)
         else:
@@ -323,7 +346,6 @@ class MindDreamer(DreamerV3):
         b, t, j = hindsight_pairs(size, length, md.k, md.relay_pairs, device=self.device)
         anchor, target = feat[b, t], feat[b, t + j]
         flags = batch["is_first"].bool(), batch["is_terminal"].bool()
-        loss = torch.zeros((), device=self.device)
         metrics: dict[str, torch.Tensor] = {}
         value_slow = self.ac.slow_critics["extr"]
         streams = [(md.eta, "rvf", self.rvf, batch["reward"].float(), value_slow, ac.discount),
@@ -335,10 +357,9 @@ class MindDreamer(DreamerV3):
                 boot = slow(feat).pred().float()
                 ret, valid = relay_targets(signal, boot, *flags, b, t, j, discount)
             term = (net(anchor, target).loss(ret) * valid).sum() / valid.sum().clamp(min=1)
-            loss = loss + term
             metrics[f"loss/{name}"] = term.detach()
             metrics[f"md/{name}_target"] = ret.mean()
-        metrics["grad_norm/relay"] = self.relay_opt.step(loss)
+            metrics[f"grad_norm/{name}"] = getattr(self, f"{name}_opt").step(term)
         return metrics
 
     @torch.no_grad()
@@ -362,7 +383,8 @@ class MindDreamer(DreamerV3):
     def get_extra_state(self) -> dict[str, Any]:
         """DreamerV3's extra state plus MD's optimisers."""
         state = super().get_extra_state()
-        state.update(gen_opt=self.gen_opt.state_dict(), relay_opt=self.relay_opt.state_dict(),
+        state.update(gen_opt=self.gen_opt.state_dict(), rvf_opt=self.rvf_opt.state_dict(),
+                     ruf_opt=self.ruf_opt.state_dict(),
                      uncertainty_opt=self.uncertainty_opt.state_dict(),
                      epistemic_opt=self.epistemic_opt.state_dict())
         return state
@@ -371,6 +393,19 @@ class MindDreamer(DreamerV3):
         """Restore what :meth:`get_extra_state` saved."""
         super().set_extra_state(state)
         self.gen_opt.load_state_dict(state["gen_opt"])
-        self.relay_opt.load_state_dict(state["relay_opt"])
+        if "relay_opt" in state:  # a checkpoint from before RVF and RUF had an optimiser each
+            n = len(self.rvf_opt.params)
+            state = {**state, "rvf_opt": _split_adam(state["relay_opt"], 0, n),
+                     "ruf_opt": _split_adam(state["relay_opt"], n, len(self.ruf_opt.params))}
+        self.rvf_opt.load_state_dict(state["rvf_opt"])
+        self.ruf_opt.load_state_dict(state["ruf_opt"])
         self.uncertainty_opt.load_state_dict(state["uncertainty_opt"])
         self.epistemic_opt.load_state_dict(state["epistemic_opt"])
+
+
+def _split_adam(state: dict[str, Any], first: int, count: int) -> dict[str, Any]:
+    """The part of a one-group torch optimiser state that belongs to parameters first .. first + count - 1."""
+    (group,) = state["param_groups"]
+    params = group["params"][first:first + count]
+    return {"state": {i: state["state"][p] for i, p in enumerate(params) if p in state["state"]},
+            "param_groups": [{**group, "params": list(range(count))}]}

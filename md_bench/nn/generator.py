@@ -5,7 +5,9 @@ deterministic part through tanh (the GRU state lives in [-1, 1]) and the categor
 samples of unimix categoricals, so scores of s' differentiate back into the generator.
 
 ``mode`` says what the networks output. ``absolute``: s' itself (h' = tanh(out), logits' = out). ``residual``:
-a jump from s (h' = tanh(atanh(h) + out), logits' = log p(z | s) + out), so an untrained G starts at s and
+a jump from s (h' = tanh(atanh(h) + out), logits' = log q(z | s) + out, q being s's distribution before its
+unimix, so that G's own unimix gives back exactly p(z | s)). The output layers start at zero
+(``outscale``), so an untrained residual G returns s's deterministic state and s's latent distribution, and
 s' stays near the states the decoder and the value heads were trained on. Measured on Three-Ring (state
 obs, 4k env steps): absolute G decoded to ball positions a median 3-6 m off a 1 m field; see
 docs/mind_dreamer.md.
@@ -36,6 +38,7 @@ class GeneratorConfig:
     noise: int = 32  # size of eps (our choice)
     mode: str = "residual"  # "residual": s' = s + a learned jump; "absolute": s' from scratch (see above)
     unimix: float = 0.01  # uniform mixture of the generated categoricals, as the RSSM's
+    outscale: float = 0.0  # init scale of the output layers (0: an untrained residual G returns s)
     norm: str = "layer"  # "layer" or "none"
     act: str = "silu"  # activation
     optim: OptimConfig = field(default_factory=lambda: OptimConfig(lr=1e-4, eps=1e-8, clip=100.0))  # optim
@@ -50,8 +53,8 @@ class Generator(nn.Module):
         feat_dim = deter + stoch * classes
         self.enc = MLP(feat_dim + cfg.noise, cfg.units, cfg.enc_layers, cfg.norm, cfg.act)
         self.dyn = MLP(self.enc.out_dim, cfg.units, cfg.dyn_layers, cfg.norm, cfg.act)
-        self.deter_out = output_linear(self.dyn.out_dim, deter)
-        self.logits_out = output_linear(self.dyn.out_dim, stoch * classes)
+        self.deter_out = output_linear(self.dyn.out_dim, deter, cfg.outscale)
+        self.logits_out = output_linear(self.dyn.out_dim, stoch * classes, cfg.outscale)
 
     def forward(self, start: LatentState, noise: torch.Tensor | None = None) -> LatentState:
         """Generated states [N] from anchors ``start`` [N] (``noise`` [N, noise]; drawn when None)."""
@@ -63,9 +66,17 @@ class Generator(nn.Module):
         logits = self.logits_out(x).float().reshape(*x.shape[:-1], self.stoch, self.classes)
         if self.cfg.mode == "residual":
             deter = deter + torch.atanh(start.deter.float().clamp(-0.999, 0.999))
-            logits = logits + start.logits.float()
+            logits = logits + self._before_unimix(start.logits.float())
         elif self.cfg.mode != "absolute":
             raise ValueError(f"unknown generator mode {self.cfg.mode!r}; allowed: residual, absolute")
         deter = torch.tanh(deter)
         dist = OneHotCategorical(logits, unimix=self.cfg.unimix, event_ndims=1)
         return LatentState(deter, dist.sample(), dist.logits)
+
+    def _before_unimix(self, log_probs: torch.Tensor) -> torch.Tensor:
+        """The log of q where p = (1 - u) q + u / K: the residual base, so G's unimix of q gives back p."""
+        u = self.cfg.unimix
+        if u <= 0:
+            return log_probs
+        q = (log_probs.exp() - u / log_probs.shape[-1]) / (1.0 - u)
+        return torch.log(q.clamp(min=1e-8))

@@ -270,12 +270,134 @@ def test_md_kill_and_resume_through_train(tmp_path, monkeypatch):
         assert any(key.startswith(name) for key in state), name
     extra = state["_extra_state"]
     assert extra["updates"] == 50
-    assert {"gen_opt", "relay_opt", "uncertainty_opt", "epistemic_opt"} <= set(extra)
+    assert {"gen_opt", "rvf_opt", "ruf_opt", "uncertainty_opt", "epistemic_opt"} <= set(extra)
     assert all(math.isfinite(r["loss/generator"]) and math.isfinite(r["loss/rvf"]) for r in result.rows())
 
 
 def test_md_learns_sign_match(tmp_path):
-    """The whole MD update (half the imagination starts generated) still learns the probe task."""
-    result = train(resolve_config("md", "tiny", "sign_match", FAST), tmp_path / "run")
+    """The whole MD update (half the imagination starts generated) still learns the probe task.
+
+    At FAST's raised learning rates the probe is bimodal (the actor either reads the sign or collapses to a
+    constant action): DreamerV3 learned it on 4 of seeds 0-5, MD on 1 of seeds 0-2 before the issue-14
+    fixes. 200 pretraining updates (run.pretrain) let the world model see the rewards before the actor
+    commits; with them MD learned on 2 of seeds 0-2 (this seed among them).
+    """
+    result = train(resolve_config("md", "tiny", "sign_match", FAST + ["run.pretrain=200"]), tmp_path / "run")
     assert result.status == "done"
     assert result.last_eval >= 15.0, f"eval return {result.last_eval} (optimal 20, random 0)"
+
+
+# --- md_literal and the defects of the issue-14 review ------------------------------------------------------
+
+
+def test_md_literal_is_the_paper_read_literally_and_md_is_unchanged():
+    literal = agents.get("md_literal")[1].preset("paper").md
+    assert (literal.gen_fraction, literal.wm_every, literal.score_norm) == (1.0, 2, "replay_std")
+    assert literal.gen_every < literal.wm_every  # G updated more often than the world model (App. D)
+    md = agents.get("md")[1].preset("paper").md
+    assert (md.gen_fraction, md.wm_every, md.score_norm) == (0.5, 1, "none")
+    assert agents.get("md_literal")[1].REFERENCE_PRESET == "paper"
+
+
+def _flat(agent, batch):
+    out, _ = agent.world_model_step(batch, learn=False)
+    return out, out.post.detach().map(lambda x: x.flatten(0, 1))
+
+
+def test_an_anchors_own_generated_state_is_never_its_negative(monkeypatch):
+    agent = make_md(**{"md.neg_generated": 64, "md.neg_replay": 4, "md.neg_cross": 0, "md.neg_elite": 0})
+    _, flat = _flat(agent, random_batch(VECTOR, BOX))
+    n = agent.cfg.md.anchors
+    marked = torch.arange(n, dtype=torch.float32)[:, None].expand(n, agent.wm.feat_dim)  # row i holds i
+    torch.manual_seed(0)
+    negs, pool, own = agent._negatives(flat, marked)
+    generated = pool == 1
+    assert own.shape == (n, negs.shape[0]) and not own[:, ~generated].any()
+    torch.testing.assert_close(own[:, generated].float(),
+                               (negs[generated, 0][None] == torch.arange(n)[:, None]).float())
+    assert own.any()  # 64 draws from 64 anchors: some anchor drew its own state
+    seen = {}
+    real_negatives, real_nce = agent._negatives, md_module.weighted_info_nce
+
+    def negatives(*args):
+        result = real_negatives(*args)
+        seen["own"] = result[2]
+        return result
+
+    def nce(pos, neg, weight, temperature):
+        seen["neg"] = neg
+        return real_nce(pos, neg, weight, temperature)
+
+    monkeypatch.setattr(agent, "_negatives", negatives)
+    monkeypatch.setattr(md_module, "weighted_info_nce", nce)
+    agent._generator_step(flat)
+    own, neg = seen["own"], seen["neg"]
+    assert own.any() and torch.isneginf(neg[own]).all() and torch.isfinite(neg[~own]).all()
+
+
+def test_rvf_and_ruf_have_their_own_optimiser_and_clip():
+    batch = random_batch(VECTOR, BOX)
+    after = []
+    for shock_scale in (0.0, 1e3):  # another RUF gradient must not change RVF's clipped step
+        agent = make_md(seed=0, **{"md.relay_optim.clip": 1e-3})  # a clip that is active for both
+        out, _ = _flat(agent, batch)
+        torch.manual_seed(5)
+        metrics = agent._relay_step(out.post.detach(), batch, out.kl * shock_scale)
+        grads = [p.grad.clone() for p in agent.rvf.parameters()]
+        after.append((snapshot(agent.rvf), grads, snapshot(agent.ruf), metrics))
+    (rvf_a, grad_a, ruf_a, ma), (rvf_b, grad_b, ruf_b, mb) = after
+    assert not all(torch.equal(p, q) for p, q in zip(ruf_a, ruf_b, strict=True))
+    assert all(torch.equal(p, q) for p, q in zip(grad_a, grad_b, strict=True))  # clipped by its own norm
+    assert all(torch.equal(p, q) for p, q in zip(rvf_a, rvf_b, strict=True))
+    assert torch.equal(ma["grad_norm/rvf"], mb["grad_norm/rvf"])
+    assert not torch.equal(ma["grad_norm/ruf"], mb["grad_norm/ruf"])
+    assert {id(p) for p in agent.rvf_opt.params} == {id(p) for p in agent.rvf.parameters()}
+    assert {id(p) for p in agent.ruf_opt.params} == {id(p) for p in agent.ruf.parameters()}
+
+
+def test_an_untrained_residual_generator_returns_its_anchor():
+    agent = make_md()
+    _, flat = _flat(agent, random_batch(VECTOR, BOX))
+    gen = agent.generator(flat)
+    torch.testing.assert_close(gen.deter, flat.deter.clamp(-0.999, 0.999), atol=1e-6, rtol=0)
+    torch.testing.assert_close(gen.dist().probs, flat.dist().probs, atol=1e-6, rtol=0)
+    assert all(float(layer.weight.detach().abs().max()) == 0 for layer in (agent.generator.deter_out,
+                                                                  agent.generator.logits_out))
+
+
+def test_the_epistemic_head_skips_the_is_first_rows():
+    batch = random_batch(VECTOR, BOX)
+    results = []
+    for first_kl in (0.0, 1e3):  # the forced first row's KL (its prior is the initial state's)
+        agent = make_md()
+        out, flat = _flat(agent, batch)
+        kl = out.kl.clone()
+        kl[batch["is_first"]] = first_kl
+        metrics = agent._epistemic_step(flat, kl.flatten(), batch["is_first"].flatten())
+        results.append((snapshot(agent.epistemic), metrics["loss/epistemic"]))
+    (params_a, loss_a), (params_b, loss_b) = results
+    assert all(torch.equal(p, q) for p, q in zip(params_a, params_b, strict=True)) and loss_a == loss_b
+    agent = make_md()
+    out, flat = _flat(agent, batch)
+    keep = ~batch["is_first"].flatten()
+    expected = agent.epistemic(flat.feat()[keep]).loss(out.kl.flatten()[keep].float()).mean()
+    got = agent._epistemic_step(flat, out.kl.flatten(), batch["is_first"].flatten())["loss/epistemic"]
+    torch.testing.assert_close(got, expected.detach())
+
+
+def test_a_checkpoint_with_one_relay_optimiser_still_loads():
+    agent = make_md()
+    agent.update(random_batch(VECTOR, BOX))
+    state = copy.deepcopy(agent.state_dict())
+    extra = state["_extra_state"]
+    shared = torch.optim.AdamW([*agent.rvf.parameters(), *agent.ruf.parameters()])
+    old = shared.state_dict()  # the pre-split layout: RVF's parameters first, then RUF's
+    n = len(agent.rvf_opt.params)
+    old["state"] = {**extra["rvf_opt"]["state"], **{n + i: v for i, v in extra["ruf_opt"]["state"].items()}}
+    state["_extra_state"] = {k: v for k, v in extra.items() if k not in ("rvf_opt", "ruf_opt")}
+    state["_extra_state"]["relay_opt"] = old
+    other = make_md(seed=1)
+    other.load_state_dict(state)
+    for mine, theirs in ((agent.rvf_opt, other.rvf_opt), (agent.ruf_opt, other.ruf_opt)):
+        for p, q in zip(mine.params, theirs.params, strict=True):
+            assert torch.equal(mine.opt.state[p]["exp_avg"], theirs.opt.state[q]["exp_avg"])
