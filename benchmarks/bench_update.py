@@ -4,6 +4,7 @@
     python benchmarks/bench_update.py --presets small --precision fp32 --updates 5
     python benchmarks/bench_update.py --threads 2 --batch 16 --length 64
     python benchmarks/bench_update.py --presets small --precision fp32 --algos dreamerv3,plan2explore
+    python benchmarks/bench_update.py --presets reference --precision fp32 --algos dreamerv3,dreamerv2,md
 
 One update = world-model step on a random replay batch (64x64x3 uint8 images, 6-dim continuous actions)
 + 15-step imagination from all B x T posterior states + actor and critic steps. Each (preset, precision)
@@ -13,6 +14,9 @@ runs in its own process (so the RSS high-water mark is its own): build, ``--warm
 Every run uses the same seed and batch, so the losses after the timed updates compare fp32 with bf16.
 ``--algos`` names agents of ``md_bench.agents`` (default dreamerv3); each (algo, preset, precision) gets its
 own process, and with several algos the last lines give each one's median relative to the first algo's.
+``--presets reference`` runs each algo at its own reference preset and run schedule (training/config.py:
+DreamerV3 ``dmc`` at 16 x 64, DreamerV2 ``dmc`` at 16 x 50, MD ``paper`` at 16 x 64, ...) and also prints
+the update time per policy step that schedule costs (s/update x updates per policy step).
 """
 
 from __future__ import annotations
@@ -120,9 +124,21 @@ def _run_worker(args: argparse.Namespace, algo: str, preset: str, precision: str
     return json.loads(out.strip().splitlines()[-1])
 
 
+def _protocol(algo: str, preset: str, batch: int | None, length: int | None) -> tuple[str, int, int, float]:
+    """(preset, batch, length, updates per policy step); ``reference``: the algo's own preset and schedule."""
+    from md_bench.training.config import make_config, reference_preset
+
+    name = reference_preset(algo) if preset == "reference" else preset
+    cfg = make_config(algo, name, "walker_walk")
+    batch = batch or (cfg.replay.batch_size if preset == "reference" else 16)
+    length = length or (cfg.replay.batch_length if preset == "reference" else 64)
+    return name, batch, length, cfg.run.train_ratio / (batch * length)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--presets", default="small,paper", help="comma-separated: tiny, small, paper")
+    parser.add_argument("--presets", default="small,paper",
+                        help="comma-separated: tiny, small, dmc, paper, or reference (each algo's own)")
     parser.add_argument("--preset", dest="presets", help="alias of --presets")
     parser.add_argument("--algos", default="dreamerv3",
                         help="comma-separated agent names (dreamerv3, dreamerv2, plan2explore, md, ...)")
@@ -130,8 +146,8 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=3, help="timed updates per run (median reported)")
     parser.add_argument("--warmup", type=int, default=1, help="untimed updates before the timed ones")
     parser.add_argument("--threads", type=int, default=2, help="torch.set_num_threads")
-    parser.add_argument("--batch", type=int, default=16)
-    parser.add_argument("--length", type=int, default=64)
+    parser.add_argument("--batch", type=int, help="batch size (default 16; reference: the algo's schedule)")
+    parser.add_argument("--length", type=int, help="batch length (default 64; reference: the algo's)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -151,21 +167,35 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     precisions = args.precision.split(",")
     peak = {p: _matmul_gflops(p) for p in precisions}
-    print(f"torch {torch.__version__}, {args.threads} threads, batch {args.batch} x {args.length}, "
+    given = args.batch is not None and args.length is not None
+    shape = f"{args.batch} x {args.length}" if given else "each algo's batch"
+    print(f"torch {torch.__version__}, {args.threads} threads, batch {shape}, "
           f"{args.warmup} warm-up + {args.updates} timed updates + 1 counted; "
           f"load average at start {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     print("matmul 2048^3: " + ", ".join(f"{p} {g:.0f} GFLOP/s" for p, g in peak.items()))
-    header = (f"{'algo':12} {'preset':7} {'prec':5} {'s/update':>9} {'min':>7} {'max':>7} {'params M':>9} "
-              f"{'TFLOP':>7} {'GFLOP/s':>8} {'% fp32 mm':>9} {'peak GB':>8}")
+    header = (f"{'algo':15} {'preset':7} {'batch':>7} {'prec':5} {'s/update':>9} {'min':>7} {'max':>7} "
+              f"{'params M':>9} {'TFLOP':>7} {'GFLOP/s':>8} {'% fp32 mm':>9} {'peak GB':>8}")
     print(header)
     results: dict[tuple[str, str, str], dict[str, Any]] = {}
+    rates: dict[tuple[str, str], float] = {}
     for algo in algos:
-        for preset in args.presets.split(","):
+        for label in args.presets.split(","):
+            preset, batch, length, rates[algo, label] = _protocol(algo, label, args.batch, args.length)
             for precision in precisions:
-                _print_row(results, _run_worker(args, algo, preset, precision), peak)
+                run = argparse.Namespace(**{**vars(args), "batch": batch, "length": length})
+                r = _run_worker(run, algo, preset, precision)
+                r.update(batch=batch, length=length)
+                _print_row(results, r, peak, label)
     print(f"load average at the end (1, 5, 15 min): {', '.join(f'{x:.2f}' for x in os.getloadavg())}")
     for algo in algos:
         _print_details(results, algo, args.presets.split(","), precisions)
+    if "reference" in args.presets.split(","):
+        print("\neach algo on its own schedule: s/update x updates per policy step = s per policy step")
+        for precision in precisions:
+            for algo in algos:
+                r, rate = results[algo, "reference", precision], rates[algo, "reference"]
+                print(f"  {algo:15} {r['preset']:6} {precision}: {r['seconds']:.2f} s x {rate:g} = "
+                      f"{r['seconds'] * rate:.2f} s per policy step")
     if len(algos) > 1:
         print(f"\ns/update relative to {algos[0]} (median / median):")
         for preset in args.presets.split(","):
@@ -176,12 +206,13 @@ def main() -> None:
 
 
 def _print_row(results: dict[tuple[str, str, str], dict[str, Any]], r: dict[str, Any],
-               peak: dict[str, float]) -> None:
+               peak: dict[str, float], label: str) -> None:
     algo, preset, precision = r["algo"], r["preset"], r["precision"]
-    results[algo, preset, precision] = r
+    results[algo, label, precision] = r
     gflops = r["flops"] / r["seconds"] / 1e9
     share = 100 * gflops / peak.get("fp32", _matmul_gflops("fp32"))
-    print(f"{algo:12} {preset:7} {precision:5} {r['seconds']:9.2f} {min(r['times']):7.2f} "
+    shape = f"{r['batch']}x{r['length']}"
+    print(f"{algo:15} {preset:7} {shape:>7} {precision:5} {r['seconds']:9.2f} {min(r['times']):7.2f} "
           f"{max(r['times']):7.2f} {sum(r['params'].values()) / 1e6:9.2f} {r['flops'] / 1e12:7.3f} "
           f"{gflops:8.0f} {share:9.0f} {r['peak_rss_gb']:8.2f}", flush=True)
 
