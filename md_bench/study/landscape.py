@@ -198,7 +198,7 @@ def landscape_of(run_dir: Path, env_steps: int) -> Landscape | None:
     if land is None:
         return read_landscape(path) if path.exists() else None
     write_landscape(path, land)
-    return land
+    return read_landscape(path)  # the tables come from the saved file (float32 grid), whoever computed it
 
 
 def landscape_rows(land: Landscape, geometry: RingGeometry) -> list[dict[str, Any]]:

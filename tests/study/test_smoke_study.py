@@ -70,9 +70,12 @@ def test_smoke_budget_end_to_end(tmp_path, capsys, monkeypatch):
     image = matplotlib.image.imread(out / "hitting_vs_difficulty.png")
     assert image.ndim == 3 and min(image.shape[:2]) > 200
 
+    first = {p: p.read_bytes() for p in out.rglob("*.csv")}  # landscapes computed from the checkpoints
+
     # the same command again trains nothing: every run is done, the outputs are rewritten
     assert main(argv) == 0
     assert "to start" not in capsys.readouterr().out
+    assert {p: p.read_bytes() for p in out.rglob("*.csv")} == first
 
     # a fresh clone: the small files alone, no checkpoint, rebuild every CSV byte for byte
     clone_runs, clone_out = tmp_path / "clone_runs", tmp_path / "clone_out"
