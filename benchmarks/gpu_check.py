@@ -195,7 +195,7 @@ def dmc_pixels(device: str, cpu_only: bool, egl_device: str | None) -> dict[str,
 
 
 def _row(check: str, setting: str, result: str, detail: str = "") -> str:
-    return f"{check:30} {setting:46} {result:>14}  {detail}".rstrip()
+    return f"{check:30} {setting:52} {result:>14}  {detail}".rstrip()
 
 
 def main(argv: list[str] | None = None) -> None:
