@@ -227,18 +227,24 @@ def symexp_bins(num: int = 255, low: float = -20.0, high: float = 20.0,
     return symexp(_grid(num, low, high, device))
 
 
+def _twohot_parts(x: torch.Tensor, bins: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(index of the bin below ``x``, weight on it, weight on the bin above), ``x`` clipped to the range."""
+    x = x.float().clamp(bins[0], bins[-1])
+    below = (torch.searchsorted(bins, x.contiguous(), right=True) - 1).clamp(0, len(bins) - 2)
+    w_above = ((x - bins[below]) / (bins[below + 1] - bins[below])).clamp(0.0, 1.0)
+    return below, 1.0 - w_above, w_above
+
+
 def twohot_encode(x: torch.Tensor, bins: torch.Tensor) -> torch.Tensor:
     """Weights on the two bins around ``x`` that sum to one and whose bin average is ``x`` (clipped to range).
 
-    ``x`` [...] -> [..., K]. This is the function :meth:`TwoHot.loss` uses.
+    ``x`` [...] -> [..., K]: the dense target :meth:`TwoHot.loss` takes the cross-entropy to (it reads
+    only the two non-zero entries).
     """
-    x = x.float().clamp(bins[0], bins[-1])
-    below = (torch.searchsorted(bins, x.contiguous(), right=True) - 1).clamp(0, len(bins) - 2)
-    above = below + 1
-    w_above = ((x - bins[below]) / (bins[above] - bins[below])).clamp(0.0, 1.0)
+    below, w_below, w_above = _twohot_parts(x, bins)
     out = torch.zeros(*x.shape, len(bins), device=x.device, dtype=torch.float32)
-    out.scatter_(-1, below.unsqueeze(-1), (1.0 - w_above).unsqueeze(-1))
-    out.scatter_add_(-1, above.unsqueeze(-1), w_above.unsqueeze(-1))
+    out.scatter_(-1, below.unsqueeze(-1), w_below.unsqueeze(-1))
+    out.scatter_add_(-1, (below + 1).unsqueeze(-1), w_above.unsqueeze(-1))
     return out
 
 
@@ -281,9 +287,15 @@ class TwoHot(Distribution):
         return self._unsquash(_bin_average(self.probs, self.bins))
 
     def loss(self, target: torch.Tensor) -> torch.Tensor:
-        """Cross-entropy to the two-hot encoding of the squashed target (V3 Eq. 10)."""
-        weights = twohot_encode(self._squash(target.float()), self.bins)
-        return -(weights * torch.log_softmax(self.logits, -1)).sum(-1)
+        """Cross-entropy to the two-hot encoding of the squashed target (V3 Eq. 10).
+
+        Gathers the two log-probabilities the encoding weights instead of a dense product over K bins:
+        the other K - 2 terms are exact zeros, so the value and gradient are those of the dense form.
+        """
+        below, w_below, w_above = _twohot_parts(self._squash(target.float()), self.bins)
+        logp = torch.log_softmax(self.logits, -1)
+        pair = logp.gather(-1, torch.stack([below, below + 1], -1))
+        return -(w_below * pair[..., 0] + w_above * pair[..., 1])
 
     def log_prob(self, x: torch.Tensor) -> torch.Tensor:
         """Minus :meth:`loss`."""

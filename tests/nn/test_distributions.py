@@ -57,6 +57,21 @@ def test_twohot_loss_and_gradient_hand_values():
     torch.testing.assert_close(logits.grad, torch.tensor([[1 / 3, 1 / 3 - 0.75, 1 / 3 - 0.25]]))
 
 
+def test_twohot_gathered_loss_equals_the_dense_cross_entropy_exactly():
+    """The loss reads two log-probabilities; value and gradient are those of -(twohot * log_softmax).sum."""
+    g = torch.Generator().manual_seed(0)
+    bins = symlog_bins(255)
+    logits = (torch.randn(64, 255, generator=g) * 3).requires_grad_()
+    dense_logits = logits.detach().clone().requires_grad_()
+    target = torch.cat([torch.randn(60, generator=g) * 50, symexp(bins[[0, 127, 200]]), torch.tensor([1e12])])
+    loss = TwoHot(logits, bins).loss(target)
+    dense = -(twohot_encode(symlog(target), bins) * torch.log_softmax(dense_logits, -1)).sum(-1)
+    assert torch.equal(loss, dense)
+    loss.sum().backward()
+    dense.sum().backward()
+    assert torch.equal(logits.grad, dense_logits.grad)
+
+
 def test_twohot_zero_logits_predict_exactly_zero():
     for bins in (symlog_bins(255), symexp_bins(255)):
         assert float(TwoHot(torch.zeros(7, 255), bins).pred().abs().max()) == 0.0

@@ -1,3 +1,5 @@
+import copy
+
 import torch
 from torch import nn
 
@@ -36,3 +38,53 @@ def test_adaptive_clip_limits_the_gradient_relative_to_the_weight():
     tiny = torch.zeros(2)  # |p| floored at 1e-3
     clipped = adaptive_clip(torch.tensor([3.0, 4.0]), tiny, 0.3)
     torch.testing.assert_close(clipped, torch.tensor([1.8e-4, 2.4e-4]))
+
+
+def _two_tensors(seed: int) -> list[nn.Parameter]:
+    g = torch.Generator().manual_seed(seed)
+    return [nn.Parameter(torch.randn(5, 3, generator=g)), nn.Parameter(torch.randn(7, generator=g) * 1e-4)]
+
+
+def _run(opt: torch.optim.Optimizer, params: list[nn.Parameter], steps: int = 5) -> list[torch.Tensor]:
+    g = torch.Generator().manual_seed(1)
+    for _ in range(steps):
+        for p in params:
+            p.grad = torch.randn(p.shape, generator=g) * 3.0
+        opt.step()
+    return [p.detach().clone() for p in params]
+
+
+def test_laprop_foreach_equals_the_per_tensor_loop():
+    """The multi-tensor path (agc, weight decay, bias corrections) matches the plain loop over 5 steps."""
+    fast, plain = _two_tensors(0), _two_tensors(0)
+    kw = dict(lr=0.01, agc=0.3, weight_decay=0.1, eps=1e-8)
+    got = _run(LaProp(fast, foreach=True, **kw), fast)
+    want = _run(LaProp(plain, foreach=False, **kw), plain)
+    assert not torch.equal(got[0], _two_tensors(0)[0].detach())  # it moved
+    for a, b in zip(got, want, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-7)
+
+
+def test_the_optimizer_uses_fused_adamw_on_cpu_and_it_equals_plain_adamw():
+    params = _two_tensors(2)
+    opt = Optimizer(params, OptimConfig(lr=0.01, weight_decay=0.1, eps=1e-8))
+    assert opt.opt.defaults["fused"] is True
+    plain = _two_tensors(2)
+    got = _run(opt.opt, params)
+    want = _run(torch.optim.AdamW(plain, lr=0.01, weight_decay=0.1, eps=1e-8, foreach=False), plain)
+    for a, b in zip(got, want, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-7)
+
+
+def test_a_plain_adamw_state_loads_into_the_fused_one():
+    """Checkpoints written before the fused kernel resume into it (same state keys)."""
+    plain = _two_tensors(3)
+    old = torch.optim.AdamW(plain, lr=0.01, foreach=False)
+    _run(old, plain, steps=2)
+    params = [nn.Parameter(p.detach().clone()) for p in plain]
+    opt = Optimizer(params, OptimConfig(lr=0.01))
+    opt.load_state_dict(copy.deepcopy(old.state_dict()))  # torch shares same-device state tensors
+    assert opt.opt.param_groups[0]["fused"] is True  # the saved group's fused=None is not restored
+    got, want = _run(opt.opt, params, steps=3), _run(old, plain, steps=3)
+    for a, b in zip(got, want, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-7)
