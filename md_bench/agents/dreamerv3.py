@@ -18,7 +18,7 @@ from md_bench.errors import UserError
 from md_bench.nn.actor_critic import ActorCritic, ActorCriticConfig, Trajectory
 from md_bench.nn.heads import HEAD_DISTS
 from md_bench.nn.optim import Optimizer
-from md_bench.nn.precision import PRECISIONS, autocast
+from md_bench.nn.precision import PRECISIONS, autocast, resolve_precision
 from md_bench.nn.rssm import LatentState
 from md_bench.nn.world_model import WorldModel, WorldModelConfig, WorldModelOutput
 
@@ -69,7 +69,7 @@ class DreamerV3Config:
 
     world_model: WorldModelConfig = field(default_factory=WorldModelConfig)  # encoder, RSSM, heads, KL, optim
     actor_critic: ActorCriticConfig = field(default_factory=ActorCriticConfig)  # imagination learner
-    precision: str = "fp32"  # "fp32", or "bf16" autocast of matmuls/convs (norms, losses stay fp32)
+    precision: str = "auto"  # "auto" (bf16 on CUDA, fp32 on CPU), "fp32", or "bf16" autocast of matmuls/convs
 
     def validate(self) -> None:
         """Raise UserError for a choice outside its allowed values."""
@@ -112,7 +112,8 @@ class DreamerV3(nn.Module):
     def __init__(self, cfg: DreamerV3Config, obs_space: Any, act_space: Any, device: torch.device | str):
         super().__init__()
         cfg.validate()
-        self.cfg, self.device = cfg, torch.device(device)
+        self.device = torch.device(device)
+        self.cfg = cfg = dataclasses.replace(cfg, precision=resolve_precision(cfg.precision, self.device))
         self.discrete = hasattr(act_space, "n")
         action_dim = int(act_space.n) if self.discrete else int(act_space.shape[0])
         self.wm = WorldModel(cfg.world_model, tuple(obs_space.shape), action_dim, self.discrete)

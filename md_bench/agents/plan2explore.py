@@ -39,7 +39,7 @@ from md_bench.errors import UserError
 from md_bench.nn.actor_critic import ActorCritic, ActorCriticConfig, Trajectory
 from md_bench.nn.ensemble import DISAGREEMENTS, ENSEMBLE_TARGETS, Ensemble, EnsembleConfig
 from md_bench.nn.optim import OptimConfig, Optimizer
-from md_bench.nn.precision import autocast
+from md_bench.nn.precision import autocast, resolve_precision
 from md_bench.nn.rssm import LatentState
 from md_bench.nn.world_model import WorldModel, WorldModelConfig, WorldModelOutput
 
@@ -85,7 +85,7 @@ class Plan2ExploreConfig:
     mix_explore: float = 0.5  # acting="mix": probability that an episode is collected by the explorer
     explore_until: int = 0  # policy steps after which the task policy collects (few-shot); 0: never
     reward_free_until: int = 0  # updates with rewards hidden (no reward loss, no task learner): zero-shot
-    precision: str = "fp32"  # "fp32", or "bf16" autocast of matmuls/convs
+    precision: str = "auto"  # "auto" (bf16 on CUDA, fp32 on CPU), "fp32", or "bf16" autocast of matmuls/convs
 
     def validate(self) -> None:
         """Raise UserError for a choice outside its allowed values."""
@@ -174,7 +174,8 @@ class Plan2Explore(nn.Module):
     def __init__(self, cfg: Plan2ExploreConfig, obs_space: Any, act_space: Any, device: torch.device | str):
         super().__init__()
         cfg.validate()
-        self.cfg, self.device = cfg, torch.device(device)
+        self.device = torch.device(device)
+        self.cfg = cfg = dataclasses.replace(cfg, precision=resolve_precision(cfg.precision, self.device))
         self.discrete = hasattr(act_space, "n")
         action_dim = int(act_space.n) if self.discrete else int(act_space.shape[0])
         # A private copy of the world-model config: the zero-shot phase switches its reward weight off.

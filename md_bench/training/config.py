@@ -158,6 +158,18 @@ class ExperimentConfig:
         """Plain data for run.json."""
         return to_dict(self)
 
+    def with_resolved_precision(self) -> ExperimentConfig:
+        """A copy with ``agent.precision: auto`` replaced by what it means on ``run.device``.
+
+        A run saves (and a resume compares) the resolved value, so run.json says which precision ran.
+        """
+        if getattr(self.agent, "precision", None) != "auto":
+            return self
+        from md_bench.nn.precision import resolve_precision
+
+        precision = resolve_precision("auto", self.run.device)
+        return dataclasses.replace(self, agent=dataclasses.replace(self.agent, precision=precision))
+
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ExperimentConfig:
         """Rebuild from run.json data; the agent section is typed by ``algo``."""

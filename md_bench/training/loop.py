@@ -437,6 +437,7 @@ def train(
     """
     say = say or note
     preflight(cfg)
+    cfg = cfg.with_resolved_precision()  # run.json records the precision that ran, not "auto"
     run = RunDir(out or default_run_dir(cfg))
     if restart:
         moved = run.move_aside()

@@ -312,7 +312,9 @@ def check_same_config(
     """Refuse to resume a run directory whose saved config differs from ``cfg`` (except RESUMABLE_KEYS).
 
     Keys a run saved by an older version lacks count as their defaults (a field added since then).
+    ``agent.precision: auto`` counts as what it resolves to here (a run saves the resolved value).
     """
+    cfg = cfg.with_resolved_precision()
     changed = [d for d in diff(flatten(_with_defaults(saved)), flatten(cfg.to_dict()))
                if d[0] not in RESUMABLE_KEYS]
     if changed:
@@ -329,7 +331,7 @@ def _with_defaults(saved: dict[str, Any]) -> dict[str, Any]:
     from md_bench.training.config import ExperimentConfig
 
     try:
-        return ExperimentConfig.from_dict(saved).to_dict()
+        return ExperimentConfig.from_dict(saved).with_resolved_precision().to_dict()
     except (UserError, TypeError, ValueError, AttributeError):
         return saved
 
