@@ -39,7 +39,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from md_bench.launch.lock import RunLock
     from md_bench.launch.plugins import load_plugins
     from md_bench.training import RunFailed, default_run_dir, train
-    from md_bench.training.config import resolve_config
+    from md_bench.training.config import resolve_config, suite_preset
     from md_bench.training.loop import preflight
 
     load_plugins()
@@ -50,6 +50,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         if args.restart:
             raise UserError("--restart starts one run over (give --seed or --out, not a sweep); "
                             "the sweep's dry run prints each run's own command")
+        args.preset = args.preset or suite_preset(args.suite)  # a CPU-sized suite has its own preset
         return launch.run_sweep(args, overrides)
     if args.seed is not None:
         overrides.append(f"run.seed={args.seed}")
@@ -112,7 +113,8 @@ def _parser() -> argparse.ArgumentParser:
         "--env", default="three_ring", help="suite task (walker_walk, three_ring, ...) or Gymnasium id"
     )
     run.add_argument("--preset", help="tiny (CPU), small, dmc (DreamerV3's DMC configuration), paper (the "
-                     "MD paper's table); default: tiny, and for a sweep over DMC tasks each algo's own")
+                     "MD paper's table), dmc-proprio-cpu (docs/dmc_proprio_cpu.md); default: tiny, for a "
+                     "sweep over DMC tasks each algo's own, over --suite dmc-proprio-cpu that suite's")
     run.add_argument("--steps", type=int, help="budget in env steps (frames after action repeat)")
     run.add_argument("--seed", type=int, help="run seed (default 0)")
     run.add_argument("--device", help="auto, cpu, cuda or cuda:N (default auto)")

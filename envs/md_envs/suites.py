@@ -13,6 +13,7 @@ from md_envs.errors import UnknownEnvError
 
 __all__ = [
     "DMC20",
+    "DMC_PROPRIO_CPU",
     "SUITES",
     "THREE_RING_LEVELS",
     "TaskSpec",
@@ -47,6 +48,10 @@ DMC20: tuple[str, ...] = (
     "walker_stand",
     "walker_walk",
 )
+
+#: CPU-sized DMC evidence from proprio observations (docs/dmc_proprio_cpu.md): the three tasks that the
+#: published DreamerV3 proprio curves learn by 50k env steps far above what trivial policies score there.
+DMC_PROPRIO_CPU: tuple[str, ...] = ("cup_catch", "finger_spin", "reacher_easy")
 
 
 @dataclass(frozen=True)
@@ -131,6 +136,11 @@ SUITES: dict[str, tuple[TaskSpec, ...]] = {
     ),
     # Probe tasks with known optimal returns, for learning tests (see md_envs.probes).
     "probes": (TaskSpec("probes", "sign_match", f"{NAMESPACE}/SignMatch-v0", ("state",), 1),),
+    # DMC20 tasks again, from proprio only, at the DMC protocol's action repeat 2; find_task still resolves
+    # their names to dmc20 (the first suite listing them), so their run directories stay under dmc20/.
+    "dmc-proprio-cpu": tuple(
+        TaskSpec("dmc-proprio-cpu", t, f"{NAMESPACE}/dmc-{t}-v0", ("proprio",), 2) for t in DMC_PROPRIO_CPU
+    ),
 }
 
 

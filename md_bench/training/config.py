@@ -12,6 +12,7 @@ from typing import Any
 
 from md_bench.config import from_dict, to_dict
 from md_bench.errors import UserError
+from md_bench.training.cpu_presets import CPU_PRESETS, SUITE_PRESETS
 
 __all__ = [
     "PRESETS",
@@ -23,9 +24,11 @@ __all__ = [
     "make_config",
     "reference_preset",
     "resolve_config",
+    "suite_preset",
 ]
 
-PRESETS = ("tiny", "small", "dmc", "paper")
+#: Agent size presets, then the CPU-sized run presets of md_bench.training.cpu_presets (built on one of them).
+PRESETS = ("tiny", "small", "dmc", "paper", *CPU_PRESETS)
 
 
 @dataclass(frozen=True)
@@ -243,28 +246,50 @@ def make_config(algo: str, preset: str, task: str) -> ExperimentConfig:
 
     Every preset but ``tiny`` (the CPU smoke schedule, one for all algos) then takes the algo's own run
     schedule, its config class's ``SCHEDULE`` overrides (batch, train ratio, prefill, pretraining updates),
-    so DreamerV2 trains on V2's schedule and DreamerV3 on V3's; ``--set`` overrides still come after.
+    so DreamerV2 trains on V2's schedule and DreamerV3 on V3's; ``--set`` overrides still come after. A
+    CPU preset (``dmc-proprio-cpu``, md_bench.training.cpu_presets) takes its agent size preset's networks
+    and sets its own observation, schedule and learning rates instead, for the algos it was sized for.
     """
-    if preset not in _RUN_PRESETS:
+    if preset not in _RUN_PRESETS and preset not in CPU_PRESETS:
         raise UserError(f"unknown preset {preset!r}; allowed: {', '.join(PRESETS)}")
     from md_bench import agents
     from md_bench.config import apply_overrides
 
     _, config_cls = agents.get(algo)
     _check_env_name(task)
-    parts = _RUN_PRESETS[preset]
+    cpu = CPU_PRESETS.get(preset)
+    if cpu is not None:
+        _check_cpu_preset_algo(algo, config_cls, preset)
+    parts = _RUN_PRESETS[cpu.agent_preset if cpu else preset]
     cfg = ExperimentConfig(
         algo=algo,
         preset=preset,
         env=EnvConfig(task=task),
         replay=parts["replay"],
         run=parts["run"],
-        agent=config_cls.preset(preset),
+        agent=config_cls.preset(cpu.agent_preset if cpu else preset),
     )
-    if preset != "tiny":
+    if cpu is not None:  # its own schedule for every algo it admits, as tiny's (docs/dmc_proprio_cpu.md)
+        cfg = apply_overrides(cfg, cpu.overrides(has_md=hasattr(cfg.agent, "md")))
+    elif preset != "tiny":
         cfg = apply_overrides(cfg, getattr(config_cls, "SCHEDULE", ()))
     cfg.validate()
     return cfg
+
+
+def _check_cpu_preset_algo(algo: str, config_cls: type, preset: str) -> None:
+    """A CPU preset was sized for DreamerV3 and Mind Dreamer (and MD's variants), nothing else."""
+    from md_bench.agents.dreamerv3 import DreamerV3Config
+    from md_bench.agents.mind_dreamer import MindDreamerConfig
+
+    if not (config_cls is DreamerV3Config or issubclass(config_cls, MindDreamerConfig)):
+        raise UserError(f"preset {preset!r} is sized for dreamerv3 and md (and md's variants), not {algo!r}; "
+                        "other algos join its suite at their own protocols (docs/dmc_proprio_cpu.md)")
+
+
+def suite_preset(suite: str | None) -> str | None:
+    """The run preset a sweep over ``suite`` uses when no --preset is given (None: the usual default)."""
+    return SUITE_PRESETS.get(suite or "")
 
 
 def describe_protocol(cfg: ExperimentConfig) -> str:
@@ -272,7 +297,8 @@ def describe_protocol(cfg: ExperimentConfig) -> str:
     replay, run = cfg.replay, cfg.run
     per_step = run.train_ratio / (replay.batch_size * replay.batch_length)
     every = f", one every {1 / per_step:g} policy steps" if 0 < per_step < 1 else ""
-    note = getattr(type(cfg.agent), "PRESET_NOTES", {}).get(cfg.preset)
+    cpu = CPU_PRESETS.get(cfg.preset)
+    note = cpu.note if cpu else getattr(type(cfg.agent), "PRESET_NOTES", {}).get(cfg.preset)
     preset = f"{cfg.preset} = {note}" if note else cfg.preset
     return (f"preset {preset}; batch {replay.batch_size} x {replay.batch_length}, train ratio "
             f"{run.train_ratio:g} = {per_step:g} updates per policy step{every}; prefill {run.prefill} "

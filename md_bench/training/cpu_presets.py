@@ -1,0 +1,73 @@
+"""Run presets sized by measurement for a suite on a 2-core CPU (``--preset dmc-proprio-cpu``).
+
+Unlike ``tiny`` / ``small`` / ``dmc`` / ``paper``, such a preset is not an agent size of its own: it takes
+an agent size preset (``tiny``), sets the observation, the run schedule and the learning rates for every
+algo it admits, and is the preset a sweep over its suite uses when ``--preset`` is not given. Each value
+and its reason, and every departure from DreamerV3's setting, are in docs/dmc_proprio_cpu.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["CPU_PRESETS", "SUITE_PRESETS", "CpuPreset"]
+
+
+@dataclass(frozen=True)
+class CpuPreset:
+    """A named run preset: an agent size preset plus settings, for the algos listed."""
+
+    name: str
+    suite: str  # the suite it was sized for (a sweep over it uses this preset by default)
+    agent_preset: str  # the agent size preset it builds on (MD's extra networks scale with it)
+    obs: str  # the observation type of its runs
+    settings: tuple[str, ...]  # ``key=value`` overrides for every algo (replay.*, run.*, agent.*)
+    md_settings: tuple[str, ...]  # ... and for Mind Dreamer's ``agent.md`` block (md and its variants)
+    note: str  # one line for the sweep's --dry-run
+
+    def overrides(self, has_md: bool) -> list[str]:
+        """The overrides of a run of this preset, in order (``has_md``: the agent has an ``md`` block)."""
+        return [f"env.obs={self.obs}", *self.settings, *(self.md_settings if has_md else ())]
+
+
+#: DreamerV3's V3-23 learning rates (1e-4 world model, 3e-5 actor and critic) raised 6x and 6.7x for the
+#: 8x narrower ``tiny`` networks; MD's generator follows the world model, its relay functions, U and the
+#: epistemic head the critic (their defaults equal those two).
+_WM_LR, _AC_LR = "6e-4", "2e-4"
+
+DMC_PROPRIO_CPU = CpuPreset(
+    name="dmc-proprio-cpu",
+    suite="dmc-proprio-cpu",
+    agent_preset="tiny",
+    obs="proprio",
+    settings=(
+        "replay.capacity=1000000",
+        "replay.batch_size=16",
+        "replay.batch_length=32",
+        "run.steps=50000",
+        "run.train_ratio=128",
+        "run.prefill=1024",
+        "run.pretrain=0",
+        "run.eval_every=5000",
+        "run.eval_episodes=5",
+        "run.checkpoint_every=10000",
+        "run.log_every=100",
+        "run.progress=false",
+        "run.tensorboard=false",
+        f"agent.world_model.optim.lr={_WM_LR}",
+        f"agent.actor_critic.actor_optim.lr={_AC_LR}",
+        f"agent.actor_critic.critic_optim.lr={_AC_LR}",
+    ),
+    md_settings=(
+        f"agent.md.generator.optim.lr={_WM_LR}",
+        f"agent.md.relay_optim.lr={_AC_LR}",
+        f"agent.md.critic_optim.lr={_AC_LR}",
+    ),
+    note="CPU-sized DMC proprio (docs/dmc_proprio_cpu.md): tiny networks, learning rates 6x (world model) / "
+    "6.7x (actor, critic) V3-23's, train ratio 1/4 of its 512",
+)
+
+CPU_PRESETS: dict[str, CpuPreset] = {DMC_PROPRIO_CPU.name: DMC_PROPRIO_CPU}
+
+#: The preset a sweep over a suite uses when no --preset is given.
+SUITE_PRESETS: dict[str, str] = {preset.suite: preset.name for preset in CPU_PRESETS.values()}
