@@ -97,6 +97,21 @@ def _common(p: argparse.ArgumentParser, default_out: str, no_reps: str) -> None:
         "steps before anything else (default 10k; 0 = none)",
     )
     from_curves.add_argument(
+        "--tasks",
+        default=None,
+        metavar="LIST|SUITE",
+        help="keep only these tasks of every curve SOURCE: a comma list (cup_catch,finger_spin) or a suite "
+        "name (dmc-proprio-cpu); default every task",
+    )
+    from_curves.add_argument(
+        "--max-steps",
+        type=parse_steps,
+        default=None,
+        metavar="STEPS",
+        help="keep only points at or before this env step (e.g. 50k), so published curves that run longer "
+        "are read at your budget; default all",
+    )
+    from_curves.add_argument(
         "--reference",
         default=None,
         help="method (id or --label name) whose maximum defines thresholds and normalised scores "

@@ -31,7 +31,7 @@ from md_bench.analysis.paper import (
     marker_mismatches,
 )
 from md_bench.analysis.render import SUFFIX, render, to_markdown
-from md_bench.analysis.sources import DEFAULT_BIN, SourceSet, load_sources, resolve_method
+from md_bench.analysis.sources import DEFAULT_BIN, SourceSet, load_sources, parse_tasks, resolve_method
 from md_bench.analysis.speedup import speedup_table
 from md_bench.analysis.stats import ThresholdSpec
 from md_bench.analysis.tables import (
@@ -76,6 +76,8 @@ def _sources(args: argparse.Namespace) -> SourceSet:
         args.include_partial,
         args.curve,
         DEFAULT_BIN if args.bin is None else args.bin,
+        None if args.tasks is None else parse_tasks(args.tasks),
+        args.max_steps,
     )
 
 

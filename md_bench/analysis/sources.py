@@ -30,6 +30,7 @@ __all__ = [
     "default_curve",
     "load_curves",
     "load_sources",
+    "parse_tasks",
     "resolve_method",
     "source_kind",
 ]
@@ -126,12 +127,43 @@ def _bin_text(width: float) -> str:
     )
 
 
+def _cut(curves: pd.DataFrame, tasks: tuple[str, ...] | None, max_steps: float | None) -> pd.DataFrame:
+    """Rows of ``tasks`` (all when None) at env steps <= ``max_steps`` (all when None)."""
+    keep = pd.Series(True, index=curves.index)
+    if tasks is not None:
+        keep &= curves["task"].isin(tasks)
+    if max_steps is not None:
+        keep &= curves["step"] <= max_steps
+    return curves[keep].reset_index(drop=True)
+
+
+def parse_tasks(text: str) -> tuple[str, ...]:
+    """``--tasks``: a comma list of task names, or a suite name (md_envs.suites) for its tasks."""
+    from md_envs.suites import SUITES
+
+    if text in SUITES:
+        return tuple(spec.task for spec in SUITES[text])
+    tasks = tuple(t.strip() for t in text.split(",") if t.strip())
+    if not tasks:
+        raise UserError(
+            f"--tasks: a comma list of tasks or a suite ({', '.join(SUITES)}) expected, got {text!r}"
+        )
+    return tasks
+
+
 def load_curves(
-    spec: str, include_partial: bool = False, curve: str = "eval", bin_steps: float = DEFAULT_BIN
+    spec: str,
+    include_partial: bool = False,
+    curve: str = "eval",
+    bin_steps: float = DEFAULT_BIN,
+    tasks: tuple[str, ...] | None = None,
+    max_steps: float | None = None,
 ) -> CurveSource:
     """Learning curves from SOURCE (not `paper`, which holds tables, not curves).
 
     `bin_steps` (0 = none) bins the per-episode curves: scores files, and run directories' `scores.csv`.
+    `tasks` and `max_steps` (`--tasks`, `--max-steps`) keep those tasks and the points up to that env step,
+    before completeness is judged: a published 1M-step curve cut at 50k sits beside 50k runs as complete.
     """
     kind = source_kind(spec)
     if kind == PAPER:
@@ -145,6 +177,12 @@ def load_curves(
         raise UserError(f"--bin must be >= 0 env steps (0 = no binning), got {bin_steps:g}")
     if kind == "tree":
         curves, notes, budgets, runs = load_results_tree(Path(spec), include_partial, curve)
+        curves = _cut(curves, tasks, max_steps)
+        budgets = {
+            t: b if max_steps is None else min(b, max_steps)
+            for t, b in budgets.items()
+            if tasks is None or t in tasks
+        }
         text = f"{spec}: {describe_curve(runs, curve)} of each run (--curve {curve})"
         if curve == "train" and bin_steps:
             curves, text = bin_points(curves, bin_steps), f"{text}, {_bin_text(bin_steps)}"
@@ -152,6 +190,7 @@ def load_curves(
     per_episode = kind == "scores"
     width = bin_steps if per_episode and bin_steps else None
     curves = read_tidy_csv(Path(spec)) if kind == "csv" else read_scores_json(Path(spec))
+    curves = _cut(curves, tasks, max_steps)
     curves, notes = _split_partial(curves, include_partial, width)
     if width:
         curves = bin_points(curves, width)
@@ -189,14 +228,36 @@ def load_sources(
     include_partial: bool = False,
     curve: str | None = None,
     bin_steps: float = DEFAULT_BIN,
+    tasks: tuple[str, ...] | None = None,
+    max_steps: float | None = None,
 ) -> SourceSet:
-    """Every SOURCE, renamed by `--label N:OLD=NEW`, checked for clashes, display names from `--label`."""
+    """Every SOURCE, renamed by `--label N:OLD=NEW`, checked for clashes, display names from `--label`.
+
+    `tasks` / `max_steps` cut every curve SOURCE (`--tasks`, `--max-steps`; `paper`'s tables are not cut).
+    """
     kinds = [source_kind(s) for s in specs]
     curve = curve or default_curve(kinds)
+    if max_steps is not None and max_steps <= 0:
+        raise UserError(f"--max-steps must be > 0 env steps, got {max_steps:g}")
     loaded: list[CurveSource | None] = [
-        None if k == PAPER else load_curves(s, include_partial, curve, bin_steps)
+        None if k == PAPER else load_curves(s, include_partial, curve, bin_steps, tasks, max_steps)
         for s, k in zip(specs, kinds, strict=True)
     ]
+    tasks_missing: list[str] = []
+    if tasks is not None and any(k != PAPER for k in kinds):
+        found = {t for src in loaded if src is not None for t in src.curves["task"].unique()}
+        tasks_missing = [t for t in tasks if t not in found]
+        if len(tasks_missing) == len(tasks):  # read again, uncut, only to name what there is
+            found = {
+                t
+                for spec, k in zip(specs, kinds, strict=True)
+                if k != PAPER
+                for t in load_curves(spec, True, curve, 0).curves["task"].unique()
+            }
+            raise UserError(
+                f"--tasks: no curve SOURCE has {', '.join(tasks_missing)}; they have: "
+                f"{', '.join(sorted(found)) or 'no tasks'} (or give a suite name, e.g. dmc-proprio-cpu)"
+            )
     methods = [
         list(PAPER_METHODS) if src is None else order_methods(list(src.curves["algo"].unique()))
         for src in loaded
@@ -246,6 +307,17 @@ def load_sources(
     curve_sources = [src for src in loaded if src is not None]
     notes = [n for src in curve_sources for n in src.notes]
     notes += ["Curves: " + src.curve_text for src in curve_sources]
+    if tasks is not None or max_steps is not None:
+        cut = [
+            f"tasks {', '.join(t for t in tasks if t not in tasks_missing)}" if tasks is not None else "",
+            f"points at env steps <= {steps_text(max_steps)}" if max_steps is not None else "",
+        ]
+        notes.append(
+            "Cut (--tasks, --max-steps): every curve SOURCE keeps "
+            + " and ".join(c for c in cut if c)
+            + (f"; no SOURCE has {', '.join(tasks_missing)}" if tasks_missing else "")
+            + "."
+        )
     if PAPER in kinds:
         notes.append(
             "paper: the paper's printed numbers (results/paper/); the paper does not say whether its curves "

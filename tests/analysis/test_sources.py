@@ -233,3 +233,35 @@ def test_out_on_an_existing_file_and_export_on_a_directory_are_one_line(tmp_path
     with pytest.raises(UserError) as e:
         run_cli(["tables", str(root), "--out", str(tmp_path / "o")])
     assert one_line(e).startswith("no dreamerv3 among the methods (md_h15) to define the thresholds")
+
+
+def test_tasks_and_max_steps_cut_every_curve_source_before_completeness(tmp_path, make_run, make_scores):
+    """A published curve that runs to 100k, cut at 50k, is complete beside 50k runs; other tasks go."""
+    root = tmp_path / "runs"
+    steps = list(range(0, 50_001, 10_000))
+    for seed in (0, 1):
+        make_run(root, "md", "cup_catch", seed, steps, [s / 100 for s in steps])
+    xs = list(range(10_000, 100_001, 10_000))
+    recs = [record(t, s, xs, [x / 200 for x in xs]) for t in ("cup_catch", "walker_walk") for s in (0, 1)]
+    published = make_scores(tmp_path / "published.json.gz", recs)
+    src = load_sources([str(root), str(published)], curve="eval", tasks=("cup_catch",), max_steps=50_000)
+    assert set(src.curves["task"]) == {"cup_catch"}
+    assert src.curves["step"].max() == 50_000
+    assert src.budgets == {"cup_catch": 50_000}
+    published_rows = src.curves[src.curves["algo"] == "dreamerv3"]
+    assert sorted(published_rows["seed"].astype(int).unique()) == [0, 1]  # both seeds complete at 50k
+    out = tmp_path / "tables"
+    assert run_cli(["tables", str(root), str(published), "--curve", "eval", "--tasks", "dmc-proprio-cpu",
+                    "--max-steps", "50k", "--out", str(out), "--export", str(tmp_path / "merged.csv")]) == 0
+    merged = pd.read_csv(tmp_path / "merged.csv")
+    assert set(merged["task"]) == {"cup_catch"} and merged["step"].max() == 50_000
+
+
+def test_tasks_no_source_has_are_one_line_or_a_note(tmp_path, make_scores):
+    published = make_scores(tmp_path / "p.json", [record("cup_catch", 0, [10e3, 20e3], [1, 2])])
+    with pytest.raises(UserError) as excinfo:
+        load_sources([str(published)], tasks=("finger_spinn",))
+    assert "no curve SOURCE has finger_spinn; they have: cup_catch" in one_line(excinfo)
+    src = load_sources([str(published)], tasks=("cup_catch", "finger_spin"))  # a suite partly trained
+    assert set(src.curves["task"]) == {"cup_catch"}
+    assert any("keeps tasks cup_catch; no SOURCE has finger_spin" in n for n in src.notes)
