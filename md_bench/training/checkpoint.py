@@ -23,7 +23,13 @@ from typing import Any
 import torch
 
 from md_bench.errors import DamagedFile, first_line
-from md_bench.training.run_dir import CHECKPOINT_FILES, RunDir, is_checkpoint, restart_remedy
+from md_bench.training.run_dir import (
+    CHECKPOINT_FILES,
+    RunDir,
+    is_checkpoint,
+    read_checkpoint_state,
+    restart_remedy,
+)
 
 __all__ = [
     "Checkpoint",
@@ -87,17 +93,6 @@ def _torch_load(path: Path, map_location: str | torch.device) -> Any:
         raise DamagedFile(path, f"not a readable torch file ({first_line(error)})") from None
 
 
-def _read_state(path: Path) -> dict[str, Any]:
-    try:
-        state = json.loads(path.read_text(encoding="utf-8"))
-        int(state["counters"]["env_steps"]), state["replay"]["counts"], dict(state["logs"])
-    except (OSError, UnicodeDecodeError, ValueError) as error:
-        raise DamagedFile(path, f"not readable JSON ({first_line(error)})") from None
-    except (KeyError, TypeError):
-        raise DamagedFile(path, "not a checkpoint state (counters, replay and logs expected)") from None
-    return state
-
-
 def read_checkpoint(path: Path, map_location: str | torch.device = "cpu") -> Checkpoint:
     """One checkpoint directory (``checkpoint/`` of a run, or a copy); a bad file raises ``DamagedFile``."""
     path = Path(path)
@@ -105,7 +100,7 @@ def read_checkpoint(path: Path, map_location: str | torch.device = "cpu") -> Che
         if not (path / name).is_file():
             raise DamagedFile(path / name, "missing")
     return Checkpoint(
-        state=_read_state(path / "state.json"),
+        state=read_checkpoint_state(path / "state.json"),
         rng=_torch_load(path / "rng.pt", "cpu"),
         agent=_torch_load(path / "agent.pt", map_location),
     )

@@ -57,6 +57,7 @@ __all__ = [
     "curves",
     "default_run_dir",
     "is_checkpoint",
+    "read_checkpoint_state",
     "restart_remedy",
     "suite_and_task",
 ]
@@ -139,6 +140,21 @@ def _last_line(path: Path, tail: int = 8192) -> str:
     return complete[-1].strip() if complete else ""
 
 
+def read_checkpoint_state(path: Path) -> dict[str, Any]:
+    """A checkpoint's state.json (counters, replay counts, log sizes); ``DamagedFile`` when it does not read.
+
+    Here, not in checkpoint.py, so the launcher's status and plan read it without importing torch.
+    """
+    try:
+        state = json.loads(path.read_text(encoding="utf-8"))
+        int(state["counters"]["env_steps"]), state["replay"]["counts"], dict(state["logs"])
+    except (OSError, UnicodeDecodeError, ValueError) as error:
+        raise DamagedFile(path, f"not readable JSON ({first_line(error)})") from None
+    except (KeyError, TypeError):
+        raise DamagedFile(path, "not a checkpoint state (counters, replay and logs expected)") from None
+    return state
+
+
 class RunDir:
     """Paths and files of one run directory."""
 
@@ -206,9 +222,8 @@ class RunDir:
         """Env steps of the newest checkpoint whose state.json reads (what a resume starts from); 0: none."""
         for folder in (self.checkpoint, self.checkpoint_old):
             try:
-                state = json.loads((folder / "state.json").read_text())
-                return int(state["counters"]["env_steps"])
-            except (OSError, ValueError, KeyError, TypeError):
+                return int(read_checkpoint_state(folder / "state.json")["counters"]["env_steps"])
+            except DamagedFile:
                 continue
         return 0
 

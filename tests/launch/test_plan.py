@@ -98,7 +98,7 @@ def _write_run(spec, status, env_steps=0, error=None, checkpoint_steps=None, con
                     "config": config or spec.config().to_dict()})
     if checkpoint_steps is not None:
         (spec.out / "checkpoint").mkdir()
-        state = {"counters": {"env_steps": checkpoint_steps}}
+        state = {"counters": {"env_steps": checkpoint_steps}, "replay": {"counts": []}, "logs": {}}
         (spec.out / "checkpoint" / "state.json").write_text(json.dumps(state))
 
 

@@ -21,7 +21,7 @@ def _run(spec, status, env_steps=0, evals=(), checkpoint=None, error=None):
     (spec.out / "eval.csv").write_text("step,return,episodes\n" + "".join(f"{s},{r},1\n" for s, r in evals))
     if checkpoint is not None:
         (spec.out / "checkpoint").mkdir()
-        state = {"counters": {"env_steps": checkpoint}}
+        state = {"counters": {"env_steps": checkpoint}, "replay": {"counts": []}, "logs": {}}
         (spec.out / "checkpoint" / "state.json").write_text(json.dumps(state))
 
 
