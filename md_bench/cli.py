@@ -55,8 +55,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.seed is not None:
         overrides.append(f"run.seed={args.seed}")
     cfg = resolve_config(args.algo, args.preset or "tiny", args.env, overrides)
-    if args.dry_run:
-        print(json.dumps(cfg.to_dict(), indent=2))
+    if args.dry_run:  # as run.json would record it on this machine (precision auto resolved)
+        print(json.dumps(cfg.with_resolved_precision().to_dict(), indent=2))
         return 0
     preflight(cfg)  # a bad value or a missing device fails here, before the run directory exists
     out = Path(args.out) if args.out else default_run_dir(cfg)

@@ -54,3 +54,4 @@ def test_dry_run_prints_the_resolved_config(capsys):
     assert main(["run", "--dry-run", "--steps", "5000", "--set", "run.train_ratio=256"]) == 0
     out = capsys.readouterr().out
     assert '"steps": 5000' in out and '"train_ratio": 256.0' in out
+    assert '"precision": "fp32"' in out  # auto, as run.json records it on a CPU run
