@@ -258,8 +258,7 @@ def make_config(algo: str, preset: str, task: str) -> ExperimentConfig:
     _, config_cls = agents.get(algo)
     _check_env_name(task)
     cpu = CPU_PRESETS.get(preset)
-    if cpu is not None:
-        _check_cpu_preset_algo(algo, config_cls, preset)
+    sized = cpu is not None and _cpu_preset_sized_for(config_cls)
     parts = _RUN_PRESETS[cpu.agent_preset if cpu else preset]
     cfg = ExperimentConfig(
         algo=algo,
@@ -269,22 +268,22 @@ def make_config(algo: str, preset: str, task: str) -> ExperimentConfig:
         run=parts["run"],
         agent=config_cls.preset(cpu.agent_preset if cpu else preset),
     )
-    if cpu is not None:  # its own schedule for every algo it admits, as tiny's (docs/dmc_proprio_cpu.md)
-        cfg = apply_overrides(cfg, cpu.overrides(has_md=hasattr(cfg.agent, "md")))
+    if cpu is not None:  # docs/dmc_proprio_cpu.md: its schedule for the algos it was sized for; for any
+        # other algo the suite's budget and evaluation with the algo's own reference schedule
+        own = None if sized else tuple(getattr(config_cls, "SCHEDULE", ()))
+        cfg = apply_overrides(cfg, cpu.overrides(has_md=hasattr(cfg.agent, "md"), own_schedule=own))
     elif preset != "tiny":
         cfg = apply_overrides(cfg, getattr(config_cls, "SCHEDULE", ()))
     cfg.validate()
     return cfg
 
 
-def _check_cpu_preset_algo(algo: str, config_cls: type, preset: str) -> None:
-    """A CPU preset was sized for DreamerV3 and Mind Dreamer (and MD's variants), nothing else."""
+def _cpu_preset_sized_for(config_cls: type) -> bool:
+    """A CPU preset's schedule and learning rates were sized for DreamerV3 and Mind Dreamer (and variants)."""
     from md_bench.agents.dreamerv3 import DreamerV3Config
     from md_bench.agents.mind_dreamer import MindDreamerConfig
 
-    if not (config_cls is DreamerV3Config or issubclass(config_cls, MindDreamerConfig)):
-        raise UserError(f"preset {preset!r} is sized for dreamerv3 and md (and md's variants), not {algo!r}; "
-                        "other algos join its suite at their own protocols (docs/dmc_proprio_cpu.md)")
+    return config_cls is DreamerV3Config or issubclass(config_cls, MindDreamerConfig)
 
 
 def suite_preset(suite: str | None) -> str | None:
@@ -298,7 +297,10 @@ def describe_protocol(cfg: ExperimentConfig) -> str:
     per_step = run.train_ratio / (replay.batch_size * replay.batch_length)
     every = f", one every {1 / per_step:g} policy steps" if 0 < per_step < 1 else ""
     cpu = CPU_PRESETS.get(cfg.preset)
-    note = cpu.note if cpu else getattr(type(cfg.agent), "PRESET_NOTES", {}).get(cfg.preset)
+    if cpu is not None:
+        note = cpu.note if _cpu_preset_sized_for(type(cfg.agent)) else cpu.own_note
+    else:
+        note = getattr(type(cfg.agent), "PRESET_NOTES", {}).get(cfg.preset)
     preset = f"{cfg.preset} = {note}" if note else cfg.preset
     return (f"preset {preset}; batch {replay.batch_size} x {replay.batch_length}, train ratio "
             f"{run.train_ratio:g} = {per_step:g} updates per policy step{every}; prefill {run.prefill} "

@@ -94,14 +94,31 @@ def test_single_run_dry_run_resolves_the_preset(capsys):
     assert cfg["run"]["steps"] == make_config("md", PRESET, DMC_PROPRIO_CPU[1]).run.steps
 
 
-def test_explicit_preset_wins_and_other_algos_are_refused(capsys, tmp_path):
+def test_explicit_preset_wins(capsys, tmp_path):
     code, out = _dry_run(capsys, tmp_path, "--preset", "tiny")
     assert code == 0 and "dreamerv3: preset tiny" in out.out
-    code = main(["run", "--suite", SUITE, "--algo", "dreamerv2", "--seeds", "1", "--dry-run",
-                 "--results", str(tmp_path)])
-    err = capsys.readouterr().err
-    assert code == 2 and len(err.strip().splitlines()) == 1
-    assert f"md-bench: error: preset '{PRESET}' is sized for dreamerv3 and md" in err
+
+
+@pytest.mark.parametrize("algo", ["dreamerv2", "plan2explore", "plan2explore_v3"])
+def test_other_algos_join_at_their_own_schedule_and_learning_rates(algo, capsys, tmp_path):
+    """The suite's budget, evaluation and observation; the algo's own SCHEDULE and learning rates."""
+    preset = CPU_PRESETS[PRESET]
+    _, config_cls = agents.get(algo)
+    cfg = resolve_config(algo, PRESET, DMC_PROPRIO_CPU[0])
+    flat = flatten(cfg.to_dict())
+    for item in (*config_cls.SCHEDULE, *preset.run_settings):
+        key, _, text = item.partition("=")
+        assert flat[key] == parse_value(cfg, key, text), key
+    sized = make_config("dreamerv3", PRESET, DMC_PROPRIO_CPU[0])
+    assert cfg.env.obs == "proprio" and cfg.run.steps == sized.run.steps
+    tiny = flatten(config_cls.preset(preset.agent_preset))
+    assert {k: v for k, v in tiny.items() if k.endswith(".lr")} == {
+        k: v for k, v in flatten(cfg.to_dict()["agent"]).items() if k.endswith(".lr")}
+    code = main(["run", "--suite", SUITE, "--algo", algo, "--seeds", "1", "--dry-run", "--results",
+                 str(tmp_path)])
+    out = capsys.readouterr().out
+    assert code == 0 and f"{algo}: preset {PRESET} = " in out and "its own reference schedule" in out
+    assert f"batch {cfg.replay.batch_size} x {cfg.replay.batch_length}" in out
 
 
 # The slow check: DreamerV3 at the suite's preset on cartpole_swingup (dense: its return moves from the
