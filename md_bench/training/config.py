@@ -161,16 +161,23 @@ class ExperimentConfig:
         """Plain data for run.json."""
         return to_dict(self)
 
-    def with_resolved_precision(self) -> ExperimentConfig:
+    def with_resolved_precision(self, saved: dict[str, Any] | None = None) -> ExperimentConfig:
         """A copy with ``agent.precision: auto`` replaced by what it means on ``run.device``.
 
-        A run saves (and a resume compares) the resolved value, so run.json says which precision ran.
+        A run saves (and a resume compares) the resolved value, so run.json says which precision ran. With
+        ``saved`` (the config a run directory recorded), ``auto`` means the precision that run started with,
+        so a run resumes in its own precision on any machine (a bf16 GPU run on a CPU, an fp32 run saved
+        before ``auto`` existed on a GPU); an explicit fp32/bf16 is never replaced.
         """
         if getattr(self.agent, "precision", None) != "auto":
             return self
-        from md_bench.nn.precision import resolve_precision
+        from md_bench.nn.precision import COMPUTE_PRECISIONS, resolve_precision
 
-        precision = resolve_precision("auto", self.run.device)
+        before = ((saved or {}).get("agent") or {}).get("precision")
+        if before in COMPUTE_PRECISIONS:
+            precision = before
+        else:
+            precision = resolve_precision("auto", self.run.device)
         return dataclasses.replace(self, agent=dataclasses.replace(self.agent, precision=precision))
 
     @classmethod

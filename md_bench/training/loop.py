@@ -437,15 +437,18 @@ def train(
     """
     say = say or note
     preflight(cfg)
-    cfg = cfg.with_resolved_precision()  # run.json records the precision that ran, not "auto"
     run = RunDir(out or default_run_dir(cfg))
     if restart:
         moved = run.move_aside()
         if moved is not None:
             say(f"md-bench: restarting {run.path} from step 0; its earlier files are in {moved}")
     meta: dict[str, Any] = {}
-    if run.exists():
+    resuming = run.exists()
+    if resuming:
         meta = run.read_meta()
+    # run.json records the precision that ran, not "auto"; a resumed run keeps the one it started with
+    cfg = cfg.with_resolved_precision(meta.get("config"))
+    if resuming:
         check_same_config(run.path, meta.get("config", {}), cfg)
         if meta.get("status") == "done" and cfg.run.steps <= meta.get("env_steps", 0):
             return RunResult(

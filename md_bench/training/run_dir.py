@@ -327,9 +327,10 @@ def check_same_config(
     """Refuse to resume a run directory whose saved config differs from ``cfg`` (except RESUMABLE_KEYS).
 
     Keys a run saved by an older version lacks count as their defaults (a field added since then).
-    ``agent.precision: auto`` counts as what it resolves to here (a run saves the resolved value).
+    ``agent.precision: auto`` counts as the precision the saved run started with (a run saves the resolved
+    value, and resumes in it).
     """
-    cfg = cfg.with_resolved_precision()
+    cfg = cfg.with_resolved_precision(saved)
     changed = [d for d in diff(flatten(_with_defaults(saved)), flatten(cfg.to_dict()))
                if d[0] not in RESUMABLE_KEYS]
     if changed:

@@ -12,6 +12,7 @@ from md_bench import agents
 from md_bench.cli import main
 from md_bench.errors import UserError
 from md_bench.nn.precision import COMPUTE_PRECISIONS, PRECISIONS, autocast, resolve_precision
+from md_bench.training import train
 from md_bench.training.config import resolve_config
 from md_bench.training.run_dir import check_same_config
 
@@ -98,11 +99,37 @@ def test_the_run_config_records_the_resolved_precision(fake_cuda):
     assert explicit.with_resolved_precision() is explicit
 
 
-def test_resume_compares_auto_as_what_it_resolves_to(tmp_path):
+def test_resume_under_auto_keeps_the_saved_runs_precision(tmp_path, fake_cuda):
+    """auto on a resume means the precision the run started with, on any machine; explicit values stay."""
     cfg = resolve_config("md", "tiny", "sign_match", ["run.device=cpu"])
     saved = json.loads(json.dumps(cfg.with_resolved_precision().to_dict()))
     assert saved["agent"]["precision"] == "fp32"
-    check_same_config(tmp_path, saved, cfg)  # a run saved before "auto" (fp32) resumes under the default
+    check_same_config(tmp_path, saved, cfg)  # a CPU run, resumed on a CPU
+    saved["agent"]["precision"] = "bf16"  # a run started on a bf16 GPU, resumed on a CPU: stays bf16
+    check_same_config(tmp_path, saved, cfg)
+    assert cfg.with_resolved_precision(saved).agent.precision == "bf16"
+    fake_cuda(True)  # an fp32 run saved before "auto" existed, resumed on a bf16 GPU: stays fp32
+    gpu = resolve_config("md", "tiny", "sign_match", ["run.device=cuda"])
+    saved["agent"]["precision"] = "fp32"
+    assert gpu.with_resolved_precision().agent.precision == "bf16"  # a fresh run there
+    assert gpu.with_resolved_precision(saved).agent.precision == "fp32"
+    check_same_config(tmp_path, saved, gpu)
+    explicit = resolve_config("md", "tiny", "sign_match", ["run.device=cpu", "agent.precision=fp32"])
     saved["agent"]["precision"] = "bf16"
     with pytest.raises(UserError, match="agent.precision: 'bf16' there, 'fp32' asked"):
-        check_same_config(tmp_path, saved, cfg)
+        check_same_config(tmp_path, saved, explicit)
+
+
+def test_a_resumed_run_keeps_its_precision_through_train(tmp_path):
+    """train() resolves auto against the run directory's run.json before comparing and saving."""
+    out = tmp_path / "run"
+    cfg = resolve_config("dreamerv3", "tiny", "sign_match", ["run.steps=200", "run.prefill=100",
+                                                             "run.eval_every=100", "run.device=cpu"])
+    train(cfg, out)
+    meta = json.loads((out / "run.json").read_text())
+    assert meta["config"]["agent"]["precision"] == "fp32"
+    meta["config"]["agent"]["precision"] = "bf16"  # as if it had started on a bf16 GPU
+    (out / "run.json").write_text(json.dumps(meta))
+    result = train(dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, steps=300)), out)
+    assert result.status == "done" and result.env_steps == 300  # not refused on this CPU
+    assert json.loads((out / "run.json").read_text())["config"]["agent"]["precision"] == "bf16"
