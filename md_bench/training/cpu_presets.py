@@ -21,14 +21,15 @@ class CpuPreset:
     suite: str  # the suite it was sized for (a sweep over it uses this preset by default)
     agent_preset: str  # the agent size preset it builds on (MD's extra networks scale with it)
     obs: str  # the observation type of its runs
-    settings: tuple[str, ...]  # ``key=value`` overrides of the algos it was sized for (replay, run, agent)
+    #: The budget, evaluation, checkpoint and log settings of every run of the preset, whatever the algo.
+    run_settings: tuple[str, ...]
+    #: The schedule (batch, train ratio, prefill, pretraining) and learning rates of the algos it was sized
+    #: for; any other algo keeps its own reference schedule (its config class's ``SCHEDULE``) and learning
+    #: rates instead: a baseline joins the suite at its own protocol, on the same networks and budget.
+    settings: tuple[str, ...]
     md_settings: tuple[str, ...]  # ... and for Mind Dreamer's ``agent.md`` block (md and its variants)
     note: str  # one line for the sweep's --dry-run
-    #: The budget, evaluation, checkpoint and log settings every other algo takes together with its own
-    #: reference schedule (its config class's ``SCHEDULE``: batch, train ratio, prefill, pretraining) and its
-    #: own learning rates: a baseline joins the suite at its own protocol, on the same networks and budget.
-    run_settings: tuple[str, ...] = ()
-    own_note: str = ""  # the --dry-run line of such an algo
+    own_note: str  # the --dry-run line of an algo at its own schedule
 
     def overrides(self, has_md: bool, own_schedule: tuple[str, ...] | None = None) -> list[str]:
         """The overrides of a run of this preset, in order (``has_md``: the agent has an ``md`` block).
@@ -36,9 +37,10 @@ class CpuPreset:
         ``own_schedule``: the algo is not one the preset was sized for; it keeps that schedule and its own
         learning rates and takes only ``run_settings`` from the preset.
         """
-        if own_schedule is not None:
-            return [f"env.obs={self.obs}", *own_schedule, *self.run_settings]
-        return [f"env.obs={self.obs}", *self.settings, *(self.md_settings if has_md else ())]
+        schedule = own_schedule
+        if schedule is None:
+            schedule = (*self.settings, *(self.md_settings if has_md else ()))
+        return [f"env.obs={self.obs}", *self.run_settings, *schedule]
 
 
 #: DreamerV3's V3-23 learning rates (1e-4 world model, 3e-5 actor and critic) raised 6x and 6.7x for the
@@ -51,20 +53,22 @@ DMC_PROPRIO_CPU = CpuPreset(
     suite="dmc-proprio-cpu",
     agent_preset="tiny",
     obs="proprio",
-    settings=(
+    run_settings=(
         "replay.capacity=1000000",
-        "replay.batch_size=16",
-        "replay.batch_length=32",
         "run.steps=50000",
-        "run.train_ratio=128",
-        "run.prefill=1024",
-        "run.pretrain=0",
         "run.eval_every=5000",
         "run.eval_episodes=5",
         "run.checkpoint_every=10000",
         "run.log_every=100",
         "run.progress=false",
         "run.tensorboard=false",
+    ),
+    settings=(
+        "replay.batch_size=16",
+        "replay.batch_length=32",
+        "run.train_ratio=128",
+        "run.prefill=1024",
+        "run.pretrain=0",
         f"agent.world_model.optim.lr={_WM_LR}",
         f"agent.actor_critic.actor_optim.lr={_AC_LR}",
         f"agent.actor_critic.critic_optim.lr={_AC_LR}",
@@ -76,16 +80,6 @@ DMC_PROPRIO_CPU = CpuPreset(
     ),
     note="CPU-sized DMC proprio (docs/dmc_proprio_cpu.md): tiny networks, learning rates 6x (world model) / "
     "6.7x (actor, critic) V3-23's, train ratio 1/4 of its 512",
-    run_settings=(
-        "replay.capacity=1000000",
-        "run.steps=50000",
-        "run.eval_every=5000",
-        "run.eval_episodes=5",
-        "run.checkpoint_every=10000",
-        "run.log_every=100",
-        "run.progress=false",
-        "run.tensorboard=false",
-    ),
     own_note="CPU-sized DMC proprio (docs/dmc_proprio_cpu.md), this algo at its own reference schedule and "
     "learning rates on tiny networks (not yet run: no measured time or learning)",
 )
