@@ -113,11 +113,11 @@ def _foreach_adaptive_clip(grads: list[torch.Tensor], params: list[torch.Tensor]
     return torch._foreach_mul(grads, list(torch.clamp(limit / norm, max=1.0).unbind()))
 
 
-def _fast_kernel(params: list[nn.Parameter]) -> dict[str, bool]:
+def _fast_kernel(params: list[nn.Parameter]) -> dict[str, bool | None]:
     """``fused=True`` where torch has a fused AdamW for every parameter (CPU, CUDA), else ``foreach=True``.
 
-    One kernel per parameter group instead of a Python loop of small ops per tensor: the same update
-    within float rounding (tests/nn/test_optim.py), about 10x fewer dispatches for a small model.
+    One kernel per parameter group instead of torch's CPU default, a Python loop of small ops per tensor:
+    the same update within float rounding (tests/nn/test_optim.py).
     """
     floats = all(p.dtype in (torch.float32, torch.float64, torch.float16, torch.bfloat16) for p in params)
     devices = {p.device.type for p in params}
@@ -132,11 +132,11 @@ class Optimizer:
     def __init__(self, params: Iterable[nn.Parameter], cfg: OptimConfig):
         self.params = [p for p in params if p.requires_grad]
         self.cfg = cfg
+        self.kernel = _fast_kernel(self.params)  # AdamW's fused/foreach choice, kept across loads
         if cfg.kind == "adam":
             self.opt: torch.optim.Optimizer = torch.optim.AdamW(self.params, lr=cfg.lr, eps=cfg.eps,
                                                                 betas=(cfg.beta1, cfg.beta2),
-                                                                weight_decay=cfg.weight_decay,
-                                                                **_fast_kernel(self.params))
+                                                                weight_decay=cfg.weight_decay, **self.kernel)
         elif cfg.kind == "laprop":
             self.opt = LaProp(self.params, lr=cfg.lr, betas=(cfg.beta1, cfg.beta2), eps=cfg.eps, agc=cfg.agc,
                               weight_decay=cfg.weight_decay)
@@ -165,4 +165,4 @@ class Optimizer:
         self.opt.load_state_dict(state)
         if isinstance(self.opt, torch.optim.AdamW):
             for group in self.opt.param_groups:
-                group.update(_fast_kernel(self.params))
+                group.update(self.kernel)

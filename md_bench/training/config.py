@@ -265,19 +265,19 @@ def make_config(algo: str, preset: str, task: str) -> ExperimentConfig:
     _, config_cls = agents.get(algo)
     _check_env_name(task)
     cpu = CPU_PRESETS.get(preset)
-    sized = cpu is not None and _cpu_preset_sized_for(config_cls)
-    parts = _RUN_PRESETS[cpu.agent_preset if cpu else preset]
+    size = cpu.agent_preset if cpu else preset  # the agent size preset and its run/replay defaults
+    parts = _RUN_PRESETS[size]
     cfg = ExperimentConfig(
         algo=algo,
         preset=preset,
         env=EnvConfig(task=task),
         replay=parts["replay"],
         run=parts["run"],
-        agent=config_cls.preset(cpu.agent_preset if cpu else preset),
+        agent=config_cls.preset(size),
     )
     if cpu is not None:  # docs/dmc_proprio_cpu.md: its schedule for the algos it was sized for; for any
         # other algo the suite's budget and evaluation with the algo's own reference schedule
-        own = None if sized else tuple(getattr(config_cls, "SCHEDULE", ()))
+        own = None if _cpu_preset_sized_for(config_cls) else tuple(getattr(config_cls, "SCHEDULE", ()))
         cfg = apply_overrides(cfg, cpu.overrides(has_md=hasattr(cfg.agent, "md"), own_schedule=own))
     elif preset != "tiny":
         cfg = apply_overrides(cfg, getattr(config_cls, "SCHEDULE", ()))
