@@ -82,7 +82,10 @@ class WorldModel(nn.Module):
 
     def preprocess(self, obs: torch.Tensor) -> torch.Tensor:
         """Observation as the networks see it: images x / 255 - 0.5 (from uint8), vectors as float."""
-        return obs.float() / 255.0 - 0.5 if self.is_image else obs.float()
+        if not self.is_image:
+            return obs.float()
+        x = obs.to(torch.float32, copy=True)  # one new tensor, scaled in place (same values as x / 255 - 0.5)
+        return x.div_(255.0).sub_(0.5)
 
     def action_input(self, action: torch.Tensor) -> torch.Tensor:
         """Env-format actions (int64 indices or floats) as RSSM inputs [..., A] (one-hot for discrete)."""
@@ -94,9 +97,10 @@ class WorldModel(nn.Module):
         """Embeddings [..., E] of raw observations [..., *obs_shape]."""
         return self.encoder(self.preprocess(obs))
 
-    def observe(self, batch: dict[str, torch.Tensor]) -> tuple[LatentState, LatentState, torch.Tensor]:
-        """(posterior, prior, embed) over a replay batch [B, T]."""
-        embed = self.encode(batch["obs"])
+    def observe(self, batch: dict[str, torch.Tensor],
+                inputs: torch.Tensor | None = None) -> tuple[LatentState, LatentState, torch.Tensor]:
+        """(posterior, prior, embed) over a replay batch [B, T]; ``inputs``: its obs already preprocessed."""
+        embed = self.encoder(self.preprocess(batch["obs"]) if inputs is None else inputs)
         action = self.action_input(batch["action"])
         prev_action = torch.cat([torch.zeros_like(action[:, :1]), action[:, :-1]], 1)
         post, prior = self.rssm.observe(embed, prev_action, batch["is_first"])
@@ -137,9 +141,9 @@ class WorldModel(nn.Module):
         """V3 Eq. 5 on a replay batch: reconstruction + reward + continue + 0.5 dyn + 0.1 rep, free bits 1."""
         obs = batch["obs"]
         assert obs.shape[2:] == self.obs_shape, f"obs {tuple(obs.shape)} vs space {self.obs_shape}"
-        post, prior, _ = self.observe(batch)
+        target = self.preprocess(obs)  # the encoder's input and the reconstruction target: made once
+        post, prior, _ = self.observe(batch, target)
         feat = to_compute_dtype(post.feat())
-        target = self.preprocess(obs) if self.is_image else obs.float()
         rec = self._decode_feat(feat).loss(target)
         rew = self.reward(feat).loss(batch["reward"])
         dyn, rep = self.rssm.kl(post, prior)

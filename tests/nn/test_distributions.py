@@ -77,6 +77,22 @@ def test_twohot_zero_logits_predict_exactly_zero():
         assert float(TwoHot(torch.zeros(7, 255), bins).pred().abs().max()) == 0.0
 
 
+def test_twohot_pred_value_and_gradient_equal_the_sliced_pairwise_sum_exactly():
+    """The bin average splits probs * bins once; the result and its gradient are the sliced form's."""
+    g = torch.Generator().manual_seed(1)
+    bins = symlog_bins(255)
+    logits = (torch.randn(3, 40, 255, generator=g) * 2).requires_grad_()
+    sliced_logits = logits.detach().clone().requires_grad_()
+    pred = TwoHot(logits, bins).pred()
+    weighted = torch.softmax(sliced_logits, -1) * bins
+    sliced = symexp(weighted[..., 127] + (weighted[..., :127].flip(-1) + weighted[..., 128:]).sum(-1))
+    assert torch.equal(pred, sliced)
+    upstream = torch.randn(3, 40, generator=g)
+    (pred * upstream).sum().backward()
+    (sliced * upstream).sum().backward()
+    assert torch.equal(logits.grad, sliced_logits.grad)
+
+
 def test_mse_and_symlog_mse():
     mse = MSE(torch.tensor([[1.0, 2.0]]), event_ndims=1)
     torch.testing.assert_close(mse.loss(torch.zeros(1, 2)), torch.tensor([5.0]))
