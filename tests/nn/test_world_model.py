@@ -26,6 +26,9 @@ def test_image_preprocessing_and_mse_summed_over_pixels(make_model):
     wm = make_model(True, False)
     pixels = torch.tensor([0, 255], dtype=torch.uint8)
     torch.testing.assert_close(wm.preprocess(pixels), torch.tensor([-0.5, 0.5]))
+    floats = torch.tensor([0.0, 51.0, 255.0])  # a float image is scaled into a new tensor, never in place
+    assert torch.equal(wm.preprocess(floats), floats / 255.0 - 0.5)
+    assert torch.equal(floats, torch.tensor([0.0, 51.0, 255.0]))
     state = wm.rssm.initial(2)
     dist = wm.decode(state)
     target = dist.pred() + 0.1
