@@ -38,6 +38,14 @@ def _bin(text: str) -> float:
     return 0.0 if str(text).strip() in ("0", "none") else parse_steps(text)
 
 
+def _steps_list(text: str) -> tuple[float, ...]:
+    """--at: comma-separated env steps (each as parse_steps reads it)."""
+    values = tuple(parse_steps(t) for t in str(text).split(",") if t.strip())
+    if not values:
+        raise argparse.ArgumentTypeError(f"comma-separated env steps like 20k,50k expected, got {text!r}")
+    return values
+
+
 def _label(text: str) -> object:
     from md_bench.analysis.labels import Label
 
@@ -185,6 +193,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="budget in env steps for --na budget (default: run.json budget / the longest curve of "
         "each task; paper: 1M)",
+    )
+    t.add_argument(
+        "--at",
+        type=_steps_list,
+        default=(),
+        metavar="STEPS[,STEPS]",
+        help="also a table of every method's return at these env steps (e.g. 20k,50k: return_at_20k ...), "
+        "with a bootstrap CI of the seed mean; needs learning curves",
     )
     t.add_argument("--ddof", type=int, choices=(0, 1), default=0, help="std over seeds: ddof (default 0)")
     t.add_argument("--claims", action="store_true", help="recompute the paper's headline claims")

@@ -41,6 +41,7 @@ from md_bench.analysis.tables import (
     performance_table,
     reference_maxima,
     rename_methods,
+    return_at_tables,
     threshold_tables,
 )
 from md_bench.errors import UserError
@@ -187,11 +188,17 @@ def tables_report(args: argparse.Namespace) -> int:
         thresholds = [
             merge_tables(list(parts), footer(list(parts))) for parts in zip(*thr_parts, strict=True)
         ]
+    returns_at: list[Table] = []
+    if args.at:
+        if src.curves is None:
+            raise UserError("--at reads learning curves: give a results directory, CSV or scores file "
+                            "(the paper's tables have no curves)")
+        returns_at = return_at_tables(src.curves, tuple(args.at), spec, names)
     speedups = [speedup_table(t, reference, args.na, budgets_k) for t in thresholds if len(t.methods) > 1]
     if not speedups:
         notes.append(f"No speedup tables: {names(reference)} is the only method.")
     written = []
-    for table in [perf, *thresholds, *speedups]:
+    for table in [perf, *thresholds, *speedups, *returns_at]:
         table.footer += notes
         written.append(write_atomic(out / f"{table.key}{SUFFIX[args.format]}", render(table, args.format)))
         print(to_markdown(table))

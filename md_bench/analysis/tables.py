@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import pandas as pd
 
-from md_bench.analysis.align import align_task, describe_grids
+from md_bench.analysis.align import Aligned, align_task, describe_grids, steps_text
 from md_bench.analysis.labels import NAMES, Names, order_methods, order_tasks
 from md_bench.analysis.stats import (
     Interval,
@@ -36,6 +36,7 @@ __all__ = [
     "rank_markers",
     "reference_maxima",
     "rename_methods",
+    "return_at_tables",
     "seed_count_note",
     "threshold_tables",
 ]
@@ -283,6 +284,75 @@ def threshold_tables(
         for p in percents
     ]
     return tables, ref_max
+
+
+def seed_values_at(run: Aligned, step: float) -> np.ndarray:
+    """Each seed's return at ``step``, linear between its grid points; NaN where the seed did not log it."""
+    out = np.full(len(run.seeds), np.nan)
+    for i, row in enumerate(run.values):
+        ok = ~np.isnan(row)
+        if ok.any() and run.grid[ok][0] <= step <= run.grid[ok][-1]:
+            out[i] = float(np.interp(step, run.grid[ok], row[ok]))
+    return out
+
+
+def return_at_tables(
+    curves: pd.DataFrame, steps: tuple[float, ...], spec: ThresholdSpec, names: Names = NAMES
+) -> list[Table]:
+    """Each method's return at given env steps (mean +- std over seeds, bootstrap CI of the seed mean).
+
+    What a threshold table cannot say: how far along another curve (a published one) is at the steps where
+    a method reached the threshold. One table per step; seeds that did not log that step are left out.
+    """
+    tasks, methods = order_tasks(curves["task"].unique()), order_methods(curves["algo"].unique())
+    rng = np.random.default_rng(spec.seed)
+    cells: dict[float, dict[tuple[str, str], Cell]] = {s: {} for s in steps}
+    grids = {}
+    for task in tasks:
+        aligned = align_task(curves[curves["task"] == task], spec.grid_step, spec.smooth)
+        grids[task] = next(iter(aligned.values())).grid
+        for algo in order_methods(list(aligned)):
+            run = aligned[algo]
+            for step in steps:
+                values = seed_values_at(run, step)
+                values = values[~np.isnan(values)]
+                if values.size == 0:
+                    continue
+                ci = None
+                if spec.reps and values.size > 1:
+                    means = values[rng.integers(0, values.size, size=(spec.reps, values.size))].mean(axis=1)
+                    ci = percentile_interval(means, spec.confidence)
+                n = len(run.seeds)
+                note = f"{values.size}/{n} seeds" if values.size < n else ("1 seed" if n == 1 else "")
+                cells[step][(task, algo)] = Cell(
+                    value=float(values.mean()), std=float(values.std()) if values.size > 1 else None,
+                    note=note, ci=ci,
+                )
+    footer = [
+        "Return at S = each seed's curve at env step S (linear between its grid points; a seed that did not "
+        "log S is left out, '(k/n seeds)'); mean +- std over seeds (ddof=0).",
+        describe_grids(grids),
+        f"[low, high] = {spec.confidence:.0%} percentile-bootstrap interval of the seed mean "
+        f"({spec.reps} resamples of the seeds, seed {spec.seed}); none for a single seed."
+        if spec.reps else "No intervals (--reps 0).",
+        seed_count_note(curves, names),
+    ]
+    tables = []
+    for step in steps:
+        table = Table(
+            key=f"return_at_{steps_text(step)}",
+            title=f"Return at {steps_text(step)} env steps (mean +- std over seeds)",
+            tasks=tasks,
+            methods=methods,
+            cells=cells[step],
+            footer=list(footer),
+            names=names,
+        )
+        row, note = _average_row(table)
+        table.summary.append(("AVG. Score", row))
+        table.footer.insert(1, note)
+        tables.append(mark_table(table))
+    return tables
 
 
 def reference_maxima(curves: pd.DataFrame, spec: ThresholdSpec) -> dict[str, float]:

@@ -133,6 +133,21 @@ def test_tables_user_errors(tmp_path, tree):
         run_cli(["tables", str(tree), "--reference", "nope", "--out", str(tmp_path / "o")])
 
 
+def test_tables_return_at_steps(tree, tmp_path, capsys):
+    """--at: dreamerv3 reads s/1000 -+ 1 and md_h15 min(100, s/500) -+ 1 at env step s (95k between points)."""
+    out = tmp_path / "tables"
+    assert run_cli(["tables", str(tree), "--at", "50k,95k", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert {"return_at_50k.md", "return_at_95k.md"} <= {p.name for p in out.iterdir()}
+    # Two seeds {49, 51}: resampled means 49, 50, 51, so the 95% interval is [49.0, 51.0].
+    assert "| Walker Walk | <u>50.0 ± 1.0 [49.0, 51.0]</u> | **100.0 ± 1.0 [99.0, 101.0]** |" in printed
+    assert "| Hopper Hop | <u>95.0 ± 1.0 [94.0, 96.0]</u> | **100.0 ± 1.0 [99.0, 101.0]** |" in printed
+    with pytest.raises(UserError, match="--at reads learning curves"):
+        run_cli(["tables", "paper", "--at", "50k", "--out", str(tmp_path / "o")])
+    with pytest.raises(SystemExit):
+        run_cli(["tables", str(tree), "--at", ",", "--out", str(tmp_path / "o")])
+
+
 def test_plots_write_png_and_pdf(tree, tmp_path, capsys):
     out = tmp_path / "plots"
     assert run_cli(["plots", str(tree), "--out", str(out), "--reps", "20"]) == 0

@@ -6,7 +6,8 @@ import pytest
 
 from md_bench.analysis.render import to_csv, to_latex, to_markdown
 from md_bench.analysis.speedup import speedup_table
-from md_bench.analysis.tables import Cell, Table, performance_table, rank_markers
+from md_bench.analysis.stats import ThresholdSpec
+from md_bench.analysis.tables import Cell, Table, performance_table, rank_markers, return_at_tables
 from md_bench.errors import UserError
 
 
@@ -143,3 +144,26 @@ def test_render_marks_na_and_summary_in_each_format():
         "t2,dreamerv3,10.0,2.0,bold,",
         "t2,md,N/A,,none,",
     ]
+
+
+def test_return_at_interpolates_each_seed_and_bootstraps_the_seed_mean(make_tidy):
+    # a: seeds 0 and 1 logged at 0, 10, 20; at 15 they read 15 (between 10 and 20) and 25 (between 20 and
+    # 30) -> 20 +- 5; b has one seed, which stops at 10: at 15 it has no value; at 10 it reads 7.
+    curves = make_tidy(
+        {
+            ("a", "t1", 0): ([0, 10, 20], [0, 10, 20]),
+            ("a", "t1", 1): ([0, 10, 20], [0, 20, 30]),
+            ("b", "t1", 0): ([0, 10], [0, 7]),
+        }
+    )
+    spec = ThresholdSpec(reference="a", reps=500, seed=0)
+    at15, at10 = return_at_tables(curves, (15.0, 10.0), spec)
+    assert at15.key == "return_at_15" and at15.title == "Return at 15 env steps (mean +- std over seeds)"
+    a15 = at15.cell("t1", "a")
+    assert (a15.value, a15.std, a15.note) == (20.0, 5.0, "")
+    # Resamples of the two seeds' values {15, 25}: means 15, 20 or 25, so the 95% interval is [15, 25].
+    assert (a15.ci.low, a15.ci.high) == (15.0, 25.0)
+    assert at15.cell("t1", "b").status == "missing"
+    b10 = at10.cell("t1", "b")
+    assert (b10.value, b10.std, b10.note, b10.ci) == (7.0, None, "1 seed", None)
+    assert at10.cell("t1", "a").value == 15.0 and at10.cell("t1", "a").marker == "bold"
