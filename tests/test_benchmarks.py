@@ -159,3 +159,16 @@ def test_gpu_check_cpu_only_prints_its_table_and_what_it_skipped():
     assert 0 < rate["run"] < rate["env"]  # the whole run includes the env's time
     skipped = [line for line in lines if line.startswith("skipped (need a GPU): ")]
     assert len(skipped) == 1 and "agreement CPU vs cuda:0" in skipped[0] and "EGL on the GPU" in skipped[0]
+
+
+def test_bench_compile_eager_row_and_a_bad_part():
+    cmd = [sys.executable, str(BENCHMARKS / "bench_compile.py"), "--parts", "eager", "--updates", "1",
+           "--warmup", "1"]
+    out = subprocess.run(cmd, capture_output=True, text=True, env=_env(), timeout=300)
+    assert out.returncode == 0, out.stderr
+    row = [line for line in out.stdout.splitlines() if line.startswith("eager ")]
+    assert len(row) == 1 and " 16x32 " in row[0] and "1.00x" in row[0]
+    assert re.search(r"world_model [\d.]+, actor -?[\d.e-]+, critic [\d.]+", row[0])
+    bad = subprocess.run(cmd[:2] + ["--parts", "eager,jit"], capture_output=True, text=True, env=_env(),
+                         timeout=120)
+    assert bad.returncode == 2 and "--parts takes eager, rssm-steps, imagination, wm-loss" in bad.stderr
