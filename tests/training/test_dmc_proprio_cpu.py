@@ -6,6 +6,7 @@ task for a short budget and checks a return that an agent whose policy never cha
 """
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -58,6 +59,21 @@ def test_dry_run_plans_every_algo_task_and_seed_at_the_suites_preset(capsys, tmp
         assert f"{cfg.run.steps} env steps" in describe_protocol(cfg)
     assert f"--preset {PRESET}" in out.out.split("each run is:")[1]
     assert not any(tmp_path.iterdir())  # a dry run writes nothing
+
+
+COMMITTED = Path(__file__).resolve().parents[2] / "results" / "dmc_proprio_cpu" / "runs"
+
+
+def test_committed_finished_runs_count_as_done_for_the_suites_sweep(capsys):
+    """The committed runs' saved configs are what the sweep resolves today: a later sweep adds, not redoes."""
+    metas = COMMITTED.glob("dmc20/*/*/*/run.json")
+    done = sorted(str(p.parent.relative_to(COMMITTED / "dmc20")) for p in metas
+                  if json.loads(p.read_text())["status"] == "done")
+    assert done, f"no finished runs committed under {COMMITTED}"
+    assert main(["run", "--suite", SUITE, "--algo", ",".join(ALGOS), "--seeds", "3", "--dry-run",
+                 "--results", str(COMMITTED)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert sorted(line.split()[1] for line in lines if line.startswith("  done ")) == done
 
 
 def test_every_preset_value_reaches_both_algos_configs():
