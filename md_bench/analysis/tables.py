@@ -286,7 +286,7 @@ def threshold_tables(
     return tables, ref_max
 
 
-def seed_values_at(run: Aligned, step: float) -> np.ndarray:
+def _seed_values_at(run: Aligned, step: float) -> np.ndarray:
     """Each seed's return at ``step``, linear between its grid points; NaN where the seed did not log it."""
     out = np.full(len(run.seeds), np.nan)
     for i, row in enumerate(run.values):
@@ -314,7 +314,7 @@ def return_at_tables(
         for algo in order_methods(list(aligned)):
             run = aligned[algo]
             for step in steps:
-                values = seed_values_at(run, step)
+                values = _seed_values_at(run, step)
                 values = values[~np.isnan(values)]
                 if values.size == 0:
                     continue

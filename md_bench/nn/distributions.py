@@ -259,7 +259,7 @@ def _bin_average(probs: torch.Tensor, bins: torch.Tensor) -> torch.Tensor:
         return (probs * bins).sum(-1)
     m = k // 2
     # split, not three slices: the same views, but its backward is one concatenation where slicing's
-    # would zero-fill a [..., K] gradient per slice and add them up (same values, ~15% of a tiny update).
+    # would zero-fill a [..., K] gradient per slice and add them up (same values; ~5% of a tiny update).
     lower, middle, upper = (probs * bins).split([m, 1, m], -1)
     return middle.squeeze(-1) + (lower.flip(-1) + upper).sum(-1)
 
