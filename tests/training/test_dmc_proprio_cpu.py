@@ -137,20 +137,21 @@ def test_other_algos_join_at_their_own_schedule_and_learning_rates(algo, capsys,
     assert f"batch {cfg.replay.batch_size} x {cfg.replay.batch_length}" in out
 
 
-# The slow check: DreamerV3 at the suite's preset on cartpole_swingup (dense: its return moves from the
-# first updates on) with a shorter budget and a doubled train ratio (1,488 updates by 8k env steps, 6.2 CPU
-# min, 7.4 min wall when measured). Measured once with exactly these settings (docs/dmc_proprio_cpu.md, "The
-# slow test"): 60.0 and 62.6 at 1k and 2k env steps (the untrained actor; random actions 59), then 77, 110,
-# 126, 163, 138 and 141 at 8k. It catches a policy that never leaves its initial one, not a slower learner:
-# a constant action scores up to 177 on this task.
-SLOW_TASK = "cartpole_swingup"
-SLOW = ["run.steps=8000", "run.train_ratio=256", "run.eval_every=1000", "run.eval_episodes=3"]
-LEARNED = 100.0
+# The slow check: DreamerV3 at exactly the suite's preset on cup_catch, cut to its first 15k env steps (the
+# third evaluation). The committed runs (results/dmc_proprio_cpu/runs/dmc20/dreamerv3/cup_catch/) evaluated
+# the mode policy at 15k to 660.6, 395.4 and 525.8 (seeds 0, 1, 2; 0 at 5k on every seed), where doing
+# nothing scores 198, the best constant action 100 and random actions 38 (docs/dmc_proprio_cpu.md). Seed 0
+# reruns the first 15k env steps of the committed seed-0 run, so a change that slows or breaks learning
+# shows up as a return below what no trivial policy reaches.
+SLOW_TASK = "cup_catch"
+SLOW = ["run.steps=15000"]
+LEARNED = 300.0
 
 
 @pytest.mark.slow
-def test_dreamerv3_learns_cartpole_swingup_at_the_suites_preset(tmp_path):
+def test_dreamerv3_learns_cup_catch_at_the_suites_preset(tmp_path):
     cfg = resolve_config("dreamerv3", PRESET, SLOW_TASK, SLOW)
     result = train(cfg, tmp_path / "run")
     assert result.status == "done" and result.env_steps == cfg.run.steps
-    assert result.last_eval >= LEARNED, f"eval return {result.last_eval:.1f} (untrained and random: about 60)"
+    assert result.last_eval >= LEARNED, (
+        f"eval return {result.last_eval:.1f} at 15k (committed seeds 396-661; doing nothing 198)")
