@@ -134,7 +134,7 @@ def test_tables_user_errors(tmp_path, tree):
 
 
 def test_tables_return_at_steps(tree, tmp_path, capsys):
-    """--at: dreamerv3 reads s/1000 -+ 1 and md_h15 min(100, s/500) -+ 1 at env step s (95k between points)."""
+    """--at: dreamerv3 reads s/1000 -+ 1 and md_h15 min(100, s/500) -+ 1 at env step s (95k between points)"""
     out = tmp_path / "tables"
     assert run_cli(["tables", str(tree), "--at", "50k,95k", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
