@@ -100,7 +100,7 @@ class WorldModel(nn.Module):
     def observe(self, batch: dict[str, torch.Tensor],
                 inputs: torch.Tensor | None = None) -> tuple[LatentState, LatentState, torch.Tensor]:
         """(posterior, prior, embed) over a replay batch [B, T]; ``inputs``: its obs already preprocessed."""
-        embed = self.encoder(self.preprocess(batch["obs"]) if inputs is None else inputs)
+        embed = self.encode(batch["obs"]) if inputs is None else self.encoder(inputs)
         action = self.action_input(batch["action"])
         prev_action = torch.cat([torch.zeros_like(action[:, :1]), action[:, :-1]], 1)
         post, prior = self.rssm.observe(embed, prev_action, batch["is_first"])
