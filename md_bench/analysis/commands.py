@@ -122,8 +122,17 @@ def _common(p: argparse.ArgumentParser, default_out: str, no_reps: str) -> None:
     from_curves.add_argument(
         "--reference",
         default=None,
-        help="method (id or --label name) whose maximum defines thresholds and normalised scores "
-        "(default dreamerv3; beside paper, a curve SOURCE's dreamerv3 renamed with --label N:dreamerv3=NEW)",
+        help="method (id or --label name) the speedups compare against and, unless --max-of, whose maximum "
+        "defines thresholds and normalised scores (default dreamerv3; beside paper, a curve SOURCE's "
+        "dreamerv3 renamed with --label N:dreamerv3=NEW)",
+    )
+    from_curves.add_argument(
+        "--max-of",
+        default=None,
+        metavar="METHOD",
+        help="method (id or --label name) whose maximum return per task defines the X%% thresholds and the "
+        "normalised scores instead of the reference's (e.g. the published DreamerV3, where yours did not "
+        "learn a task); speedups still divide by --reference's steps; default the reference",
     )
     from_curves.add_argument(
         "--ref-max",

@@ -105,6 +105,18 @@ def _reference(args: argparse.Namespace, src: SourceSet) -> str:
     return "dreamerv3"
 
 
+def _max_of(args: argparse.Namespace, src: SourceSet) -> str | None:
+    """--max-of as a method id, or None (the reference's maximum sets the thresholds)."""
+    if args.max_of is None:
+        return None
+    if src.has_paper:
+        raise UserError(
+            "--max-of: the paper's thresholds are relative to its DreamerV3 and cannot be changed; "
+            "leave out --max-of or the paper SOURCE"
+        )
+    return resolve_method(args.max_of, src.methods(), src.names, "--max-of")
+
+
 def _paper(args: argparse.Namespace, src: SourceSet) -> tuple[PaperTables, list[str]]:
     """The paper's tables with `--label N:...` renames and display names, and the mismatched marks."""
     unknown = [p for p in args.thresholds if p not in PERCENTS]
@@ -131,6 +143,7 @@ def tables_report(args: argparse.Namespace) -> int:
     src = _sources(args)
     names = src.names
     reference = _reference(args, src)
+    max_of = _max_of(args, src)
     notes = list(src.notes)
     mismatches: list[str] = []
     paper = None
@@ -157,6 +170,7 @@ def tables_report(args: argparse.Namespace) -> int:
             )
         spec = ThresholdSpec(
             reference=reference,
+            max_of=max_of,
             ref_max=args.ref_max,
             hit=args.hit,
             smooth=args.smooth,
@@ -204,7 +218,7 @@ def tables_report(args: argparse.Namespace) -> int:
         print(to_markdown(table))
     if ref_max:
         rows = [[t, f"{m:.6g}"] for t, m in ref_max.items()]
-        written.append(write_atomic(out / "reference_max.csv", _csv_text(["task", f"{reference}_max"], rows)))
+        written.append(write_atomic(out / "reference_max.csv", _csv_text(["task", f"{spec.base}_max"], rows)))
     if mismatches:
         text = "Paper marks that do not follow from its numbers:\n" + "\n".join(mismatches) + "\n"
         written.append(write_atomic(out / "marker_mismatches.txt", text))
@@ -300,19 +314,24 @@ def plots_report(args: argparse.Namespace) -> int:
     curves = src.curves
     reference = _reference(args, src) if not args.norm_table else None
     spec = ThresholdSpec(
-        reference=reference or "", ref_max=args.ref_max, smooth=args.smooth, grid_step=args.grid_step
+        reference=reference or "",
+        max_of=None if args.norm_table else _max_of(args, src),
+        ref_max=args.ref_max,
+        smooth=args.smooth,
+        grid_step=args.grid_step,
     )
     if args.norm_table:
         minmax, ref_max = read_norm_table(args.norm_table), None
         xlabel = f"Min-max normalised score ({args.norm_table.name})"
     else:
-        if reference not in set(curves["algo"]):
+        if spec.base not in set(curves["algo"]):
+            option = "--max-of" if spec.max_of else "--reference"
             raise UserError(
-                f"reference method {names(reference)!r} has no learning curves; choose one with "
-                "--reference or give --norm-table"
+                f"{option} method {names(spec.base)!r} has no learning curves; choose one with "
+                f"{option} or give --norm-table"
             )
         minmax, ref_max = None, reference_maxima(curves, spec)
-        xlabel = f"Score / {names(reference)}'s maximum return per task"
+        xlabel = f"Score / {names(spec.base)}'s maximum return per task"
     level = args.threshold / 100.0 if args.threshold and ref_max else None
     written = save_figure(
         plot_learning_curves(
@@ -324,7 +343,7 @@ def plots_report(args: argparse.Namespace) -> int:
             args.seed,
             names=_legend_names(src),
             thresholds={t: level * m for t, m in ref_max.items()} if level else None,
-            threshold_label=f"{args.threshold:g}% of {names(reference)}'s maximum" if level else "",
+            threshold_label=f"{args.threshold:g}% of {names(spec.base)}'s maximum" if level else "",
         ),
         out,
         "curves",

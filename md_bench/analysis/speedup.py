@@ -115,6 +115,7 @@ def speedup_table(
     percent = thr.key.split("_")[-1]
     ref_name = names(reference)
     footer = [
+        f"Steps from the table '{thr.title}'.",
         f"{na_text}; (n/N) = tasks counted.",
         f"Mean of ratios = mean over tasks of {ref_name}'s steps / the method's steps; Ratio of mean steps = "
         f"mean of {ref_name}'s steps / mean of the method's steps over the same tasks; Max ratio names its "

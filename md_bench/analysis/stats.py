@@ -56,6 +56,7 @@ class ThresholdSpec:
 
     reference: str = "dreamerv3"
     ref_max: str = "mean-curve"
+    max_of: str | None = None  # whose maximum sets the thresholds and normalisers; None = the reference
     hit: str = "mean-curve"
     smooth: int = 1
     grid_step: float | None = None
@@ -74,6 +75,11 @@ class ThresholdSpec:
         if self.reps < 0:
             raise UserError(f"--reps must be >= 0 (0 = no intervals), got {self.reps}")
 
+    @property
+    def base(self) -> str:
+        """The method whose maximum return per task defines the X% thresholds and the normalised scores."""
+        return self.max_of or self.reference
+
     def describe(self, names: Names = NAMES) -> str:
         """One line stating every choice."""
         maximum = (
@@ -90,7 +96,7 @@ class ThresholdSpec:
         grid = f"{self.grid_step:g} env steps" if self.grid_step else "the median logged spacing of the task"
         smooth = f"trailing mean over {self.smooth} grid points" if self.smooth > 1 else "none"
         return (
-            f"Threshold X% = X/100 x {names(self.reference)}'s maximum return per task, {maximum}; "
+            f"Threshold X% = X/100 x {names(self.base)}'s maximum return per task, {maximum}; "
             f"hitting step = {hit}; seeds interpolated onto a grid spaced by {grid}; smoothing: {smooth}."
         )
 

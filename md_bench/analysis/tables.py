@@ -228,10 +228,11 @@ def threshold_tables(
     With `spec.reps` > 0 every cell also gets a bootstrap interval over its method's seeds (one set of
     resamples per method and task, shared by all thresholds), drawn in a fixed order from `spec.seed`.
     """
-    if spec.reference not in set(curves["algo"]):
+    if spec.base not in set(curves["algo"]):
+        option = "--max-of" if spec.max_of else "--reference"
         raise UserError(
-            f"reference method {spec.reference!r} is not in the source (methods: "
-            f"{', '.join(order_methods(curves['algo'].unique()))}); choose one with --reference"
+            f"{option} method {spec.base!r} is not in the source (methods: "
+            f"{', '.join(order_methods(curves['algo'].unique()))}); choose one with {option}"
         )
     tasks, methods = order_tasks(curves["task"].unique()), order_methods(curves["algo"].unique())
     rng = np.random.default_rng(spec.seed)
@@ -242,10 +243,10 @@ def threshold_tables(
     for task in tasks:
         aligned = align_task(curves[curves["task"] == task], spec.grid_step, spec.smooth)
         grids[task] = next(iter(aligned.values())).grid
-        if spec.reference not in aligned:
+        if spec.base not in aligned:
             no_ref.append(task)
             continue
-        ref_max[task] = reference_max(aligned[spec.reference], spec.ref_max)
+        ref_max[task] = reference_max(aligned[spec.base], spec.ref_max)
         levels = [p / 100.0 * ref_max[task] for p in percents]
         for algo in order_methods(list(aligned)):
             run = aligned[algo]
@@ -266,12 +267,12 @@ def threshold_tables(
         seed_count_note(curves, names),
     ]
     if no_ref:
-        footer.append(f"No {names(spec.reference)} runs (no threshold) on: {', '.join(no_ref)}.")
+        footer.append(f"No {names(spec.base)} runs (no threshold) on: {', '.join(no_ref)}.")
     tables = [
         mark_table(
             Table(
                 key=f"threshold_{p:g}",
-                title=f"Env steps (k) to reach {p:g}% of {names(spec.reference)}'s maximum return",
+                title=f"Env steps (k) to reach {p:g}% of {names(spec.base)}'s maximum return",
                 tasks=tasks,
                 methods=methods,
                 cells=cells[p],
@@ -356,12 +357,12 @@ def return_at_tables(
 
 
 def reference_maxima(curves: pd.DataFrame, spec: ThresholdSpec) -> dict[str, float]:
-    """M_task for every task the reference method ran (the normaliser of the aggregates)."""
+    """M_task for every task the `spec.base` method ran (the normaliser of the aggregates)."""
     out = {}
     for task, task_df in curves.groupby("task"):
         aligned = align_task(task_df, spec.grid_step, spec.smooth)
-        if spec.reference in aligned:
-            out[str(task)] = reference_max(aligned[spec.reference], spec.ref_max)
+        if spec.base in aligned:
+            out[str(task)] = reference_max(aligned[spec.base], spec.ref_max)
     return out
 
 

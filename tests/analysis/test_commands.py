@@ -131,6 +131,34 @@ def test_tables_user_errors(tmp_path, tree):
         run_cli(["tables", "paper", "--thresholds", "70", "--out", str(tmp_path / "o")])
     with pytest.raises(UserError, match="--reference 'nope' is not a method of the sources"):
         run_cli(["tables", str(tree), "--reference", "nope", "--out", str(tmp_path / "o")])
+    with pytest.raises(UserError, match="--max-of 'nope' is not a method of the sources"):
+        run_cli(["tables", str(tree), "--max-of", "nope", "--out", str(tmp_path / "o")])
+    with pytest.raises(UserError, match="--max-of: the paper's thresholds are relative to its DreamerV3"):
+        run_cli(["tables", "paper", "--max-of", "dreamerv3", "--out", str(tmp_path / "o")])
+
+
+def test_tables_and_plots_with_the_thresholds_of_another_method(tree, tmp_path, capsys):
+    """--max-of md_h15 up to 70k: its maximum (100) sets the bar, not dreamerv3's (70); speedups stay."""
+    out = tmp_path / "tables"
+    argv = ["--max-of", "md_h15", "--max-steps", "70k"]
+    assert run_cli(["tables", str(tree), *argv, "--thresholds", "60", "--reps", "0", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert (out / "reference_max.csv").read_text().splitlines() == [
+        "task,md_h15_max",
+        "hopper_hop,100",
+        "walker_walk,100",
+    ]
+    # 60% of 100 = 60: dreamerv3 (s/1000 -+ 1) at 60k, md_h15 (s/500 -+ 1) at 30k -> 2.00x (with dreamerv3's
+    # own bar, 60% of 70 = 42, it would be 50k and 30k -> 1.67x).
+    assert "Env steps (k) to reach 60% of Mind Dreamer 15 Horizon's maximum return" in printed
+    assert "| Walker Walk | <u>60.0k</u> | **30.0k** |" in printed
+    assert "| Walker Walk | 2.00x |" in printed
+    plots = tmp_path / "plots"
+    assert run_cli(["plots", str(tree), *argv, "--reps", "20", "--out", str(plots)]) == 0
+    assert "Score / Mind Dreamer 15 Horizon's maximum return per task" in capsys.readouterr().out
+    agg = pd.read_csv(plots / "aggregates.csv")
+    # Final return = the 70k point, 70 (seed offsets -1, +1 cancel), over md_h15's maximum 100 -> 0.70.
+    assert agg[(agg.method == "dreamerv3") & (agg.metric == "Mean")]["point"].item() == pytest.approx(0.70)
 
 
 def test_tables_return_at_steps(tree, tmp_path, capsys):

@@ -7,7 +7,15 @@ import pytest
 from md_bench.analysis.render import to_csv, to_latex, to_markdown
 from md_bench.analysis.speedup import speedup_table
 from md_bench.analysis.stats import ThresholdSpec
-from md_bench.analysis.tables import Cell, Table, performance_table, rank_markers, return_at_tables
+from md_bench.analysis.tables import (
+    Cell,
+    Table,
+    performance_table,
+    rank_markers,
+    reference_maxima,
+    return_at_tables,
+    threshold_tables,
+)
 from md_bench.errors import UserError
 
 
@@ -167,3 +175,31 @@ def test_return_at_interpolates_each_seed_and_bootstraps_the_seed_mean(make_tidy
     b10 = at10.cell("t1", "b")
     assert (b10.value, b10.std, b10.note, b10.ci) == (7.0, None, "1 seed", None)
     assert at10.cell("t1", "a").value == 15.0 and at10.cell("t1", "a").marker == "bold"
+
+
+def test_max_of_sets_the_thresholds_while_speedups_divide_by_the_reference(make_tidy):
+    # a is the reference (max 90), b the method whose maximum (100) sets the bar, c climbs 20 per 10k steps.
+    steps = [0, 10_000, 20_000, 30_000, 40_000]
+    curves = make_tidy(
+        {
+            ("a", "t1", 0): (steps, [0, 10, 20, 85, 90]),
+            ("b", "t1", 0): (steps, [0, 50, 100, 100, 100]),
+            ("c", "t1", 0): (steps, [0, 20, 40, 60, 80]),
+        }
+    )
+    # The reference's own bar, 80% of 90 = 72: a at 30k, b at 20k, c at 40k.
+    (own80,), own_max = threshold_tables(curves, ThresholdSpec(reference="a"), (80,))
+    assert own_max == {"t1": 90.0}
+    assert [own80.cell("t1", m).value for m in "abc"] == [30.0, 20.0, 40.0]
+    # b's bar: 80% of 100 = 80 (a at 30 with 85, b at 20, c at 40 with 80); 90% = 90 (a at 40, c never).
+    spec = ThresholdSpec(reference="a", max_of="b")
+    (t90, t80), ref_max = threshold_tables(curves, spec, (90, 80))
+    assert ref_max == {"t1": 100.0} and reference_maxima(curves, spec) == {"t1": 100.0}
+    assert t80.title == "Env steps (k) to reach 80% of b's maximum return"
+    assert [t90.cell("t1", m).value for m in "ab"] == [40.0, 20.0] and t90.cell("t1", "c").status == "na"
+    s80 = speedup_table(t80, "a")
+    assert s80.title.startswith("Speedup over a to reach 80%")
+    assert (s80.cell("t1", "b").value, s80.cell("t1", "c").value) == (1.5, 0.75)  # 30/20 and 30/40
+    assert s80.footer[0] == "Steps from the table 'Env steps (k) to reach 80% of b's maximum return'."
+    with pytest.raises(UserError, match="--max-of method 'z' is not in the source"):
+        threshold_tables(curves, ThresholdSpec(reference="a", max_of="z"), (80,))
