@@ -211,6 +211,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="also a table of every method's return at these env steps (e.g. 20k,50k: return_at_20k ...), "
         "with a bootstrap CI of the seed mean; needs learning curves",
     )
+    t.add_argument(
+        "--at-hits",
+        default=None,
+        metavar="METHOD",
+        help="also, per threshold, METHOD's return at the env step where each method reaches it (e.g. "
+        "\"DreamerV3 (published)\": at_hits_90 ...), with a bootstrap CI of its seed mean; needs its curves",
+    )
     t.add_argument("--ddof", type=int, choices=(0, 1), default=0, help="std over seeds: ddof (default 0)")
     t.add_argument("--claims", action="store_true", help="recompute the paper's headline claims")
     t.add_argument(

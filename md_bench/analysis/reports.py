@@ -41,6 +41,7 @@ from md_bench.analysis.tables import (
     performance_table,
     reference_maxima,
     rename_methods,
+    return_at_hits_tables,
     return_at_tables,
     threshold_tables,
 )
@@ -208,6 +209,12 @@ def tables_report(args: argparse.Namespace) -> int:
             raise UserError("--at reads learning curves: give a results directory, CSV or scores file "
                             "(the paper's tables have no curves)")
         returns_at = return_at_tables(src.curves, tuple(args.at), spec, names)
+    if args.at_hits:
+        if src.curves is None:
+            raise UserError("--at-hits reads learning curves: give a results directory, CSV or scores file "
+                            "(the paper's tables have no curves)")
+        of = resolve_method(args.at_hits, src.methods(), names, "--at-hits")
+        returns_at += return_at_hits_tables(src.curves, thresholds, of, spec, names)
     speedups = [speedup_table(t, reference, args.na, budgets_k) for t in thresholds if len(t.methods) > 1]
     if not speedups:
         notes.append(f"No speedup tables: {names(reference)} is the only method.")

@@ -36,6 +36,7 @@ __all__ = [
     "rank_markers",
     "reference_maxima",
     "rename_methods",
+    "return_at_hits_tables",
     "return_at_tables",
     "seed_count_note",
     "threshold_tables",
@@ -297,6 +298,96 @@ def _seed_values_at(run: Aligned, step: float) -> np.ndarray:
     return out
 
 
+def _return_cell(run: Aligned, step: float, spec: ThresholdSpec, rng: np.random.Generator) -> Cell | None:
+    """The seeds' mean return at ``step`` (+- std, bootstrap CI of the mean); None if no seed logged it."""
+    values = _seed_values_at(run, step)
+    values = values[~np.isnan(values)]
+    if values.size == 0:
+        return None
+    ci = None
+    if spec.reps and values.size > 1:
+        means = values[rng.integers(0, values.size, size=(spec.reps, values.size))].mean(axis=1)
+        ci = percentile_interval(means, spec.confidence)
+    n = len(run.seeds)
+    note = f"{values.size}/{n} seeds" if values.size < n else ("1 seed" if n == 1 else "")
+    return Cell(
+        value=float(values.mean()), std=float(values.std()) if values.size > 1 else None, note=note, ci=ci
+    )
+
+
+def _return_footer(grids: dict, spec: ThresholdSpec, curves: pd.DataFrame, names: Names) -> list[str]:
+    return [
+        "Return at S = each seed's curve at env step S (linear between its grid points; a seed that did not "
+        "log S is left out, '(k/n seeds)'); mean +- std over seeds (ddof=0).",
+        describe_grids(grids),
+        f"[low, high] = {spec.confidence:.0%} percentile-bootstrap interval of the seed mean "
+        f"({spec.reps} resamples of the seeds, seed {spec.seed}); none for a single seed."
+        if spec.reps
+        else "No intervals (--reps 0).",
+        seed_count_note(curves, names),
+    ]
+
+
+def return_at_hits_tables(
+    curves: pd.DataFrame, thresholds: list[Table], of: str, spec: ThresholdSpec, names: Names = NAMES
+) -> list[Table]:
+    """`of`'s return at the env step where each method reaches each threshold (one table per threshold).
+
+    The threshold table says when a method got there; this says how far along `of` (the published
+    DreamerV3, say) was at that same step: the per-task comparison the paper's threshold tables leave out.
+    """
+    if of not in set(curves["algo"]):
+        raise UserError(
+            f"--at-hits method {of!r} has no learning curves (methods with curves: "
+            f"{', '.join(order_methods(curves['algo'].unique()))})"
+        )
+    rng = np.random.default_rng(spec.seed)
+    aligned = {
+        task: align_task(curves[curves["task"] == task], spec.grid_step, spec.smooth)
+        for task in order_tasks(curves["task"].unique())
+    }
+    grids = {task: next(iter(a.values())).grid for task, a in aligned.items()}
+    tables = []
+    drawn: dict[tuple[str, float], Cell | None] = {}
+    for thr in thresholds:
+        cells: dict[tuple[str, str], Cell] = {}
+        for task in thr.tasks:
+            for algo in thr.methods:
+                hit = thr.cell(task, algo)
+                if not hit.ok or of not in aligned.get(task, {}):
+                    cells[(task, algo)] = Cell(status=hit.status if not hit.ok else "missing")
+                    continue
+                key = (task, hit.value)  # one draw per step, so equal steps print equal intervals
+                if key not in drawn:
+                    drawn[key] = _return_cell(aligned[task][of], hit.value * 1000.0, spec, rng)
+                cell = drawn[key]
+                at = f"at {steps_text(hit.value * 1000.0)}"
+                cells[(task, algo)] = MISSING if cell is None else replace(
+                    cell, note=f"{at}, {cell.note}" if cell.note else at
+                )
+        percent = thr.key.split("_")[-1]
+        footer = [
+            f"Cell = {names(of)}'s return at the env step (shown) where the column's method reaches the "
+            f"threshold of the table '{thr.title}' (its step as printed there); N/A = the method never "
+            "reaches it; no marks (the cells are one method's returns at different steps).",
+            *_return_footer(grids, spec, curves, names),
+        ]
+        tables.append(
+            Table(
+                key=f"at_hits_{percent}",
+                title=f"{names(of)}'s return where each method reaches {percent}% "
+                "(mean +- std over its seeds)",
+                tasks=list(thr.tasks),
+                methods=list(thr.methods),
+                cells=cells,
+                better=None,
+                footer=footer,
+                names=names,
+            )
+        )
+    return tables
+
+
 def return_at_tables(
     curves: pd.DataFrame, steps: tuple[float, ...], spec: ThresholdSpec, names: Names = NAMES
 ) -> list[Table]:
@@ -313,31 +404,11 @@ def return_at_tables(
         aligned = align_task(curves[curves["task"] == task], spec.grid_step, spec.smooth)
         grids[task] = next(iter(aligned.values())).grid
         for algo in order_methods(list(aligned)):
-            run = aligned[algo]
             for step in steps:
-                values = _seed_values_at(run, step)
-                values = values[~np.isnan(values)]
-                if values.size == 0:
-                    continue
-                ci = None
-                if spec.reps and values.size > 1:
-                    means = values[rng.integers(0, values.size, size=(spec.reps, values.size))].mean(axis=1)
-                    ci = percentile_interval(means, spec.confidence)
-                n = len(run.seeds)
-                note = f"{values.size}/{n} seeds" if values.size < n else ("1 seed" if n == 1 else "")
-                cells[step][(task, algo)] = Cell(
-                    value=float(values.mean()), std=float(values.std()) if values.size > 1 else None,
-                    note=note, ci=ci,
-                )
-    footer = [
-        "Return at S = each seed's curve at env step S (linear between its grid points; a seed that did not "
-        "log S is left out, '(k/n seeds)'); mean +- std over seeds (ddof=0).",
-        describe_grids(grids),
-        f"[low, high] = {spec.confidence:.0%} percentile-bootstrap interval of the seed mean "
-        f"({spec.reps} resamples of the seeds, seed {spec.seed}); none for a single seed."
-        if spec.reps else "No intervals (--reps 0).",
-        seed_count_note(curves, names),
-    ]
+                cell = _return_cell(aligned[algo], step, spec, rng)
+                if cell is not None:
+                    cells[step][(task, algo)] = cell
+    footer = _return_footer(grids, spec, curves, names)
     tables = []
     for step in steps:
         table = Table(

@@ -137,6 +137,21 @@ def test_tables_user_errors(tmp_path, tree):
         run_cli(["tables", "paper", "--max-of", "dreamerv3", "--out", str(tmp_path / "o")])
 
 
+def test_tables_at_hits_reads_one_method_where_each_reaches_the_threshold(tree, tmp_path, capsys):
+    """--at-hits dreamerv3 (its shown name): its return, s/1000 -+ 1, where each method reaches 90."""
+    out = tmp_path / "tables"
+    argv = ["tables", str(tree), "--at-hits", "Dreamer V3", "--thresholds", "90", "--reps", "0"]
+    assert run_cli([*argv, "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert (out / "at_hits_90.md").is_file()
+    # dreamerv3 reaches 90 at 90k (reads 90 there), md_h15 at 50k, where dreamerv3 reads 50 +- 1.
+    assert "| Walker Walk | 90.0 ± 1.0 (at 90k) | 50.0 ± 1.0 (at 50k) |" in printed
+    with pytest.raises(UserError, match="--at-hits 'nope' is not a method of the sources"):
+        run_cli(["tables", str(tree), "--at-hits", "nope", "--out", str(tmp_path / "o")])
+    with pytest.raises(UserError, match="--at-hits reads learning curves"):
+        run_cli(["tables", "paper", "--at-hits", "dreamerv3", "--out", str(tmp_path / "o")])
+
+
 def test_tables_and_plots_with_the_thresholds_of_another_method(tree, tmp_path, capsys):
     """--max-of md_h15 up to 70k: its maximum (100) sets the bar, not dreamerv3's (70); speedups stay."""
     out = tmp_path / "tables"

@@ -13,6 +13,7 @@ from md_bench.analysis.tables import (
     performance_table,
     rank_markers,
     reference_maxima,
+    return_at_hits_tables,
     return_at_tables,
     threshold_tables,
 )
@@ -203,3 +204,29 @@ def test_max_of_sets_the_thresholds_while_speedups_divide_by_the_reference(make_
     assert s80.footer[0] == "Steps from the table 'Env steps (k) to reach 80% of b's maximum return'."
     with pytest.raises(UserError, match="--max-of method 'z' is not in the source"):
         threshold_tables(curves, ThresholdSpec(reference="a", max_of="z"), (80,))
+
+
+def test_return_at_hits_reads_one_method_at_every_methods_hitting_step(make_tidy):
+    steps = [0, 10_000, 20_000, 30_000]
+    curves = make_tidy(
+        {
+            ("a", "t1", 0): (steps, [0, 50, 90, 100]),  # the reference: max 100, 90% = 90 reached at 20k
+            ("b", "t1", 0): (steps, [0, 10, 40, 95]),  # reaches 90 at 30k
+            ("c", "t1", 0): (steps, [0, 10, 20, 30]),  # never
+            ("p", "t1", 0): (steps, [0, 100, 200, 300]),  # p's seed mean: 200 at 10k (its own hit), 300, 400
+            ("p", "t1", 1): (steps, [0, 300, 400, 500]),
+        }
+    )
+    spec = ThresholdSpec(reference="a", reps=500, seed=0)
+    thresholds, _ = threshold_tables(curves, spec, (90,))
+    (t,) = return_at_hits_tables(curves, thresholds, "p", spec)
+    assert t.key == "at_hits_90"
+    assert t.title == "p's return where each method reaches 90% (mean +- std over its seeds)"
+    a, b, p = (t.cell("t1", m) for m in "abp")
+    # p's two seeds at 20k read 200 and 400: mean 300 +- 100, and the resampled means lie in [200, 400].
+    assert (a.value, a.std, a.note, a.ci.low, a.ci.high) == (300.0, 100.0, "at 20k", 200.0, 400.0)
+    assert (b.value, b.std, b.note) == (400.0, 100.0, "at 30k")
+    assert (p.value, p.note) == (200.0, "at 10k")
+    assert t.cell("t1", "c").status == "na" and t.better is None
+    with pytest.raises(UserError, match="--at-hits method 'z' has no learning curves"):
+        return_at_hits_tables(curves, thresholds, "z", spec)
