@@ -5,7 +5,6 @@ would have it.
 """
 
 import json
-import subprocess
 from pathlib import Path
 
 import pandas as pd
@@ -13,36 +12,20 @@ import pytest
 
 from md_bench.cli import main
 from md_bench.study.three_ring import LEVELS
-
-REPO = Path(__file__).resolve().parents[2]
-
-
-def _git(*args: str) -> bytes:
-    return subprocess.run(["git", "-C", str(REPO), *args], check=True, capture_output=True).stdout
+from tests.head_files import checkout_head, git, head_names
 
 
 def _committed_studies() -> list[tuple[str, list[str]]]:
     """(budget, levels with committed done runs) under results/three_ring/<budget>/runs in HEAD."""
-    try:
-        files = _git("ls-tree", "-r", "--name-only", "HEAD", "results/three_ring").decode().split()
-    except (OSError, subprocess.CalledProcessError):
-        return []
+    files = head_names("results/three_ring")
     found: dict[str, set[str]] = {}
     for name in files:
         parts = Path(name).parts  # results three_ring <budget> runs three-ring <algo> <task> seed_k run.json
         if len(parts) == 9 and parts[3] == "runs" and parts[-1] == "run.json":
-            if json.loads(_git("show", f"HEAD:{name}")).get("status") == "done":
+            if json.loads(git("show", f"HEAD:{name}")).get("status") == "done":
                 found.setdefault(parts[2], set()).add(parts[6])
     return [(budget, [n for n, level in LEVELS.items() if level.task in tasks])
             for budget, tasks in sorted(found.items())]
-
-
-def _checkout(prefix: str, to: Path) -> None:
-    """The files under ``prefix`` as HEAD has them, written below ``to``."""
-    for name in _git("ls-tree", "-r", "--name-only", "HEAD", prefix).decode().split():
-        path = to / Path(name).relative_to(prefix)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_bytes(_git("show", f"HEAD:{name}"))
 
 
 @pytest.mark.parametrize(("budget", "levels"), _committed_studies() or [pytest.param(
@@ -50,7 +33,7 @@ def _checkout(prefix: str, to: Path) -> None:
 def test_committed_csvs_rebuild_from_committed_runs(budget, levels, tmp_path, capsys):
     """Same algos and seeds as the committed tables (from their hitting_times.csv); byte-identical CSVs."""
     tables = tmp_path / "committed"
-    _checkout(f"results/three_ring/{budget}", tables)
+    checkout_head(f"results/three_ring/{budget}", tables, strip=f"results/three_ring/{budget}")
     hits = pd.concat([pd.read_csv(tables / level / "hitting_times.csv") for level in levels])
     algos = [a for a in dict.fromkeys(hits["algo"]) if a not in ("expert", "random")]
     seeds = ",".join(str(s) for s in sorted(set(hits.loc[hits["algo"] == "expert", "seed"]))) + ","

@@ -1,0 +1,63 @@
+"""The committed dmc-proprio-cpu tables and figure numbers are what `results/dmc_proprio_cpu/rebuild.sh`
+makes of the committed run files and the published curves alone.
+
+Read from git's HEAD, as a fresh clone has them (the working tree may have runs in progress). A run
+committed without rebuilding, or a table edited by hand, fails here.
+"""
+
+import shlex
+
+import pytest
+
+from md_bench.cli import main
+from tests.head_files import checkout_head, git, head_names
+
+PREFIX = "results/dmc_proprio_cpu"
+SCRIPT = f"{PREFIX}/rebuild.sh"
+PUBLISHED = "results/published/dmc_proprio-dreamerv3.json.gz"
+COMPARED = (".md", ".csv")  # text outputs; the PNG and PDF files carry timestamps and fonts
+
+
+def _commands() -> list[list[str]]:
+    """The md-bench command lines of the committed rebuild script, as argv lists without `md-bench`."""
+    if SCRIPT not in head_names(SCRIPT):
+        return []
+    lines = git("show", f"HEAD:{SCRIPT}").decode().splitlines()
+    return [shlex.split(line)[1:] for line in lines if line.startswith("md-bench ")]
+
+
+def _out_dirs(commands: list[list[str]]) -> list[str]:
+    return [argv[argv.index("--out") + 1] for argv in commands]
+
+
+@pytest.mark.skipif(not _commands(), reason=f"no {SCRIPT} in HEAD")
+def test_committed_tables_and_figure_numbers_rebuild_from_the_committed_files(tmp_path, monkeypatch, capsys):
+    commands = _commands()
+    outs = _out_dirs(commands)
+    assert all(out.startswith(f"{PREFIX}/") for out in outs), outs
+    checkout_head(PREFIX, tmp_path)
+    checkout_head(PUBLISHED, tmp_path)
+    committed = {
+        path.relative_to(tmp_path): path.read_bytes()
+        for out in outs
+        for path in (tmp_path / out).rglob("*")
+        if path.is_file() and path.suffix in COMPARED
+    }
+    assert committed, f"no committed outputs under {', '.join(outs)}: run sh {SCRIPT} and commit them"
+    for out in outs:  # made anew, so a stale file cannot pass for a rebuilt one
+        for path in (tmp_path / out).rglob("*"):
+            if path.is_file():
+                path.unlink()
+    monkeypatch.chdir(tmp_path)
+    for argv in commands:
+        assert main(argv) == 0, argv
+    capsys.readouterr()
+    rebuilt = {
+        path.relative_to(tmp_path): path.read_bytes()
+        for out in outs
+        for path in (tmp_path / out).rglob("*")
+        if path.is_file() and path.suffix in COMPARED
+    }
+    assert sorted(map(str, rebuilt)) == sorted(map(str, committed)), f"run sh {SCRIPT} and commit its outputs"
+    for name, data in committed.items():
+        assert rebuilt[name] == data, f"{name} differs from what {SCRIPT} makes of the committed runs"
