@@ -6,6 +6,7 @@ committed without rebuilding, or a table edited by hand, fails here.
 """
 
 import shlex
+from pathlib import Path
 
 import pytest
 
@@ -30,6 +31,16 @@ def _out_dirs(commands: list[list[str]]) -> list[str]:
     return [argv[argv.index("--out") + 1] for argv in commands]
 
 
+def _outputs(root: Path, outs: list[str]) -> dict[Path, bytes]:
+    """The compared files under the output folders, by path below ``root``."""
+    return {
+        path.relative_to(root): path.read_bytes()
+        for out in outs
+        for path in (root / out).rglob("*")
+        if path.is_file() and path.suffix in COMPARED
+    }
+
+
 @pytest.mark.skipif(not _commands(), reason=f"no {SCRIPT} in HEAD")
 def test_committed_tables_and_figure_numbers_rebuild_from_the_committed_files(tmp_path, monkeypatch, capsys):
     commands = _commands()
@@ -37,12 +48,7 @@ def test_committed_tables_and_figure_numbers_rebuild_from_the_committed_files(tm
     assert all(out.startswith(f"{PREFIX}/") for out in outs), outs
     checkout_head(PREFIX, tmp_path)
     checkout_head(PUBLISHED, tmp_path)
-    committed = {
-        path.relative_to(tmp_path): path.read_bytes()
-        for out in outs
-        for path in (tmp_path / out).rglob("*")
-        if path.is_file() and path.suffix in COMPARED
-    }
+    committed = _outputs(tmp_path, outs)
     assert committed, f"no committed outputs under {', '.join(outs)}: run sh {SCRIPT} and commit them"
     for out in outs:  # made anew, so a stale file cannot pass for a rebuilt one
         for path in (tmp_path / out).rglob("*"):
@@ -52,12 +58,7 @@ def test_committed_tables_and_figure_numbers_rebuild_from_the_committed_files(tm
     for argv in commands:
         assert main(argv) == 0, argv
     capsys.readouterr()
-    rebuilt = {
-        path.relative_to(tmp_path): path.read_bytes()
-        for out in outs
-        for path in (tmp_path / out).rglob("*")
-        if path.is_file() and path.suffix in COMPARED
-    }
+    rebuilt = _outputs(tmp_path, outs)
     assert sorted(map(str, rebuilt)) == sorted(map(str, committed)), f"run sh {SCRIPT} and commit its outputs"
     for name, data in committed.items():
         assert rebuilt[name] == data, f"{name} differs from what {SCRIPT} makes of the committed runs"
