@@ -332,7 +332,7 @@ def plots_report(args: argparse.Namespace) -> int:
         xlabel = f"Min-max normalised score ({args.norm_table.name})"
     else:
         if spec.base not in set(curves["algo"]):
-            option = "--max-of" if spec.max_of else "--reference"
+            option = spec.base_option
             raise UserError(
                 f"{option} method {names(spec.base)!r} has no learning curves; choose one with "
                 f"{option} or give --norm-table"

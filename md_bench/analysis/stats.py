@@ -80,6 +80,11 @@ class ThresholdSpec:
         """The method whose maximum return per task defines the X% thresholds and the normalised scores."""
         return self.max_of or self.reference
 
+    @property
+    def base_option(self) -> str:
+        """The CLI option that chose `base`, for error messages."""
+        return "--max-of" if self.max_of else "--reference"
+
     def describe(self, names: Names = NAMES) -> str:
         """One line stating every choice."""
         maximum = (

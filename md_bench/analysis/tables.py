@@ -230,7 +230,7 @@ def threshold_tables(
     resamples per method and task, shared by all thresholds), drawn in a fixed order from `spec.seed`.
     """
     if spec.base not in set(curves["algo"]):
-        option = "--max-of" if spec.max_of else "--reference"
+        option = spec.base_option
         raise UserError(
             f"{option} method {spec.base!r} is not in the source (methods: "
             f"{', '.join(order_methods(curves['algo'].unique()))}); choose one with {option}"
