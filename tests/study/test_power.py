@@ -1,0 +1,58 @@
+"""Power of the paired test: monotone in seeds, equal to a simulation, and the Wilcoxon's small-n floor."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from md_bench.study.paired import Time, compare
+from md_bench.study.power import log_ratio_sd, paired_t_power, power_rows, seeds_for_power, wilcoxon_power
+
+
+def test_power_grows_with_seeds_and_with_the_speedup():
+    n = np.arange(2, 41)
+    power = paired_t_power(2.0, 1.1, n)
+    assert np.all(np.diff(power) > 0)
+    assert paired_t_power(4.2, 1.1, 10) > paired_t_power(2.0, 1.1, 10)
+    # no speedup: the power is the test's size
+    assert paired_t_power(1.0, 1.1, 10) == pytest.approx(0.05)
+
+
+@pytest.mark.parametrize(("ratio", "n"), [(2.0, 10), (4.2, 5)])
+def test_t_power_matches_a_simulation(ratio, n):
+    sims = 20_000
+    x = np.random.default_rng(1).normal(math.log(ratio), 1.1, (sims, n))
+    simulated = np.mean(stats.ttest_1samp(x, 0.0, axis=1).pvalue < 0.05)
+    # binomial standard error at most 0.0036: allow about four
+    assert paired_t_power(ratio, 1.1, n) == pytest.approx(simulated, abs=0.015)
+
+
+def test_seeds_for_power_is_the_first_count_that_reaches_the_target():
+    for ratio in (2.0, 4.2):
+        n = seeds_for_power(ratio, 1.1)
+        assert paired_t_power(ratio, 1.1, n) >= 0.8 > paired_t_power(ratio, 1.1, n - 1)
+    assert seeds_for_power(1.01, 1.1, max_seeds=100) is None
+
+
+def test_the_exact_wilcoxon_cannot_reject_with_five_pairs_and_nears_the_t_test_later():
+    # with 5 pairs the smallest two-sided p is 2/32 > 0.05, whatever the speedup
+    assert wilcoxon_power(4.2, 1.1, 5) == 0.0
+    assert wilcoxon_power(2.0, 1.1, 15, seed=3) == wilcoxon_power(2.0, 1.1, 15, seed=3)
+    # efficiency 3/pi under normality: a little below the t-test, not far
+    t, w = paired_t_power(2.0, 1.1, 15), wilcoxon_power(2.0, 1.1, 15, n_sim=8000)
+    assert t - 0.06 < w < t + 0.02
+
+
+def test_power_rows_from_the_data_sd():
+    logs = [0.2, 1.5, -0.4, 0.9, 2.2, 0.0]
+    r = compare({k: Time(1000.0 * math.exp(v)) for k, v in enumerate(logs)},
+                {k: Time(1000.0) for k in range(6)}, horizon=1e5, n_boot=10)
+    sd = log_ratio_sd(r)
+    assert sd == pytest.approx(np.std(logs, ddof=1))
+    rows = power_rows(sd, len(r.seeds))
+    assert [row["ratio"] for row in rows] == [2.0, 4.2]
+    assert rows[0]["power_t"] == pytest.approx(paired_t_power(2.0, sd, 6))
+    assert rows[1]["seeds_for_target"] == seeds_for_power(4.2, sd)
+    with pytest.raises(ValueError, match="at least 2 seeds"):
+        paired_t_power(2.0, sd, 1)
