@@ -81,3 +81,39 @@ def read_run(algo: str, seed: int, path: Path, budget: int) -> RunData:
     snapshots = tuple(sorted((path / "starts").glob("update_*.npz")))
     return RunData(algo, seed, path, str(meta.get("status", "missing")), int(meta.get("budget", budget)),
                    int(meta.get("env_steps", 0)), _read_episodes(path / "episodes.jsonl"), evals, snapshots)
+
+
+EVAL_EPISODE_COLUMNS = ("step", "episode", "start_angle", "return", "length", "ring_max", "ring2_step",
+                        "ring3_step")
+
+
+def read_eval_episodes(path: Path) -> pd.DataFrame:
+    """A run's ``eval_episodes.jsonl`` (one row per evaluation episode; empty if missing), sorted by step.
+
+    Text after the last newline is a row cut by a kill and is skipped, as the run's logs do; any other row
+    that is not a JSON object is a ``DamagedFile``. Missing columns read as NaN (``reach`` counts an episode
+    whose ring step is null as never there).
+    """
+    from md_bench.errors import DamagedFile  # here, so this appended reader leaves the file's head alone
+
+    path = Path(path)
+    try:
+        lines = path.read_text(encoding="utf-8").split("\n")[:-1] if path.exists() else []
+    except (OSError, UnicodeDecodeError) as error:
+        raise DamagedFile(path, f"not readable ({type(error).__name__})") from None
+    rows = []
+    for number, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except ValueError:
+            row = None
+        if not isinstance(row, dict):
+            raise DamagedFile(path, f"line {number} is not a JSON object", "remove that line or rerun")
+        rows.append(row)
+    frame = pd.DataFrame(rows)
+    for column in EVAL_EPISODE_COLUMNS:
+        if column not in frame:
+            frame[column] = pd.Series(dtype=np.float64)
+    return frame.sort_values(["step", "episode"], kind="stable").reset_index(drop=True)

@@ -1,12 +1,15 @@
 """Reliable reach, the evaluation-return area and post-prefill hitting times on hand-made evaluations."""
 
+import json
 import math
 
 import pandas as pd
 import pytest
 
+from md_bench.errors import DamagedFile
 from md_bench.study.paired import Time
 from md_bench.study.reach import format_reach, post_prefill_hits, reliable_reach, return_auc, ring_fractions
+from md_bench.study.rundata import read_eval_episodes
 
 
 def _evals(per_step, n=8, ring3=None, returns=None):
@@ -118,3 +121,22 @@ def test_post_prefill_hits_ignore_the_prefill_and_start_the_clock_after_it():
     assert hits[2] == Time(40.0, False)  # env step 1040 -> 40 on the post-prefill clock
     assert hits[3] == Time(14_000.0, True)  # never: censored at the budget after the prefill
     assert post_prefill_hits(_episodes([]), prefill=1000, budget=15_000)[2] == Time(14_000.0, True)
+
+
+def test_eval_episodes_are_read_from_the_run_with_a_torn_last_row_skipped(tmp_path):
+    path = tmp_path / "eval_episodes.jsonl"
+    rows = [json.dumps({**row, "ring3_step": None}) for row in _rows({2000: 8, 1000: 6})]
+    path.write_text("\n".join(rows) + "\n" + '{"step": 3000, "episode": 0, "ret')  # killed mid-row
+    evals = read_eval_episodes(path)
+    assert evals["step"].tolist() == [1000] * 8 + [2000] * 8
+    assert evals["episode"].tolist()[:3] == [0, 1, 2]
+    assert reliable_reach(evals, ring=2).step == 2000
+    assert reliable_reach(evals, ring=3).censored
+    assert read_eval_episodes(tmp_path / "missing.jsonl").empty
+
+
+def test_a_damaged_row_inside_eval_episodes_is_named(tmp_path):
+    path = tmp_path / "eval_episodes.jsonl"
+    path.write_text(json.dumps(_rows({1000: 8})[0]) + "\nnot json\n" + json.dumps(_rows({1000: 8})[1]) + "\n")
+    with pytest.raises(DamagedFile, match="eval_episodes.jsonl: line 2 is not a JSON object"):
+        read_eval_episodes(path)
