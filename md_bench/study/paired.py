@@ -11,7 +11,7 @@ its value. Every statistic here keeps track of what such a bound can do to it:
   a lower bound when only the reference is censored, an upper bound when only the arm is;
 - a pair where *both* are censored is a tie at the budget: its log-ratio is 0 by convention (neither
   arm got there; their times beyond the budget are unknown), and it counts as exact. In restricted time
-  (below) this is no convention: both are the horizon;
+  (below), censored at the horizon, this is no convention: both are the horizon;
 - an estimate (the median ratio, a CI end, a mean difference) is computed from the pairs' values with the
   bounds taken as values, then again with every lower-bounded pair moved to +inf and again with every
   upper-bounded pair moved to -inf (for restricted times: to the horizon, the farthest they can go). It

@@ -41,9 +41,10 @@ def paired_t_power(ratio: float, sd: float, n: int | np.ndarray, alpha: float = 
     if np.any(n_arr < 2) or not sd > 0 or not ratio > 0:
         raise ValueError("power needs at least 2 seeds, a positive sd and a positive ratio")
     df = n_arr - 1
-    nc = math.log(ratio) * np.sqrt(n_arr) / sd
+    nc = abs(math.log(ratio)) * np.sqrt(n_arr) / sd  # the power is the same for a slowdown
     crit = stats.t.ppf(1 - alpha / 2, df)
-    power = stats.nct.sf(crit, df, nc) + stats.nct.cdf(-crit, df, nc)
+    # scipy's far tail of the noncentral t can come back NaN where it is below 1e-100: it is 0
+    power = stats.nct.sf(crit, df, nc) + np.nan_to_num(stats.nct.cdf(-crit, df, nc), nan=0.0)
     return float(power) if np.ndim(n) == 0 else power
 
 

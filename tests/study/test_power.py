@@ -15,8 +15,11 @@ def test_power_grows_with_seeds_and_with_the_speedup():
     power = paired_t_power(2.0, 1.1, n)
     assert np.all(np.diff(power) > 0)
     assert paired_t_power(4.2, 1.1, 10) > paired_t_power(2.0, 1.1, 10)
-    # no speedup: the power is the test's size
+    # no speedup: the power is the test's size; a slowdown is found as often as the same speedup
     assert paired_t_power(1.0, 1.1, 10) == pytest.approx(0.05)
+    assert paired_t_power(0.5, 1.1, 10) == pytest.approx(paired_t_power(2.0, 1.1, 10))
+    # a huge effect against a tiny spread (many ties) is power 1, not NaN from scipy's far tail
+    assert paired_t_power(2.0, 0.043, 5) == pytest.approx(1.0)
 
 
 @pytest.mark.parametrize(("ratio", "n"), [(2.0, 10), (4.2, 5)])
