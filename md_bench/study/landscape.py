@@ -99,23 +99,13 @@ def compute_landscape(run_dir: Path, grid: int = GRID, settle: int = SETTLE) -> 
     """Evaluate the run's latest checkpoint on the grid; None when the run has no checkpoint."""
     import torch
 
-    import md_envs
-    from md_bench import agents
-    from md_bench.training.checkpoint import read_checkpoint
-    from md_bench.training.config import ExperimentConfig
-    from md_bench.training.run_dir import RunDir
+    from md_bench.study.checkpoints import load_run_agent
 
-    run = RunDir(Path(run_dir))
-    if not run.checkpoint.exists():  # a done run's checkpoint/ is its final one
+    loaded = load_run_agent(Path(run_dir))
+    if loaded is None:  # a done run's checkpoint/ is its final one
         return None
-    ckpt = read_checkpoint(run.checkpoint, map_location="cpu")
-    cfg = ExperimentConfig.from_dict(run.read_meta()["config"])
-    env = md_envs.make(cfg.env.task, obs_type=cfg.env.obs or None)
+    agent, cfg, env = loaded.agent, loaded.cfg, loaded.env
     geometry = env.unwrapped.geometry
-    agent_cls, _ = agents.get(cfg.algo)
-    agent = agent_cls(cfg.agent, env.observation_space, env.action_space, "cpu")
-    agent.load_state_dict(ckpt["agent"])
-    agent.eval()
     half = geometry.wall_radii[-1]
     xs = ys = np.linspace(-half, half, grid)
     x, y = np.meshgrid(xs, ys)
@@ -136,7 +126,7 @@ def compute_landscape(run_dir: Path, grid: int = GRID, settle: int = SETTLE) -> 
     env.close()
     shaped = {name: value.cpu().numpy().reshape(grid, grid).astype(np.float32)
               for name, value in maps.items()}
-    return Landscape(cfg.algo, int(ckpt["state"]["counters"]["env_steps"]), xs, ys, shaped,
+    return Landscape(cfg.algo, loaded.env_steps, xs, ys, shaped,
                      anchors if hasattr(agent, "score") else np.zeros((0, 2)))
 
 

@@ -19,12 +19,17 @@ __all__ = ["EvalResult", "eval_seed", "evaluate", "evaluate_episodes", "render_f
 
 
 class EvalResult(NamedTuple):
-    """Returns and lengths (agent steps) per episode; ``frames`` [T, H, W, 3] uint8 of the recorded ones."""
+    """Returns and lengths (agent steps) per episode; ``frames`` [T, H, W, 3] uint8 of the recorded ones.
+
+    ``stats``: per episode, the env's own ``episode_stats`` of its last step (Three-Ring: ring_max,
+    ring2_step, ring3_step) and the reset options it started from; empty dicts for envs without them.
+    """
 
     returns: list[float]
     lengths: list[int]
     frames: list[np.ndarray]
     seed: int
+    stats: tuple[dict, ...] | list[dict] = ()
 
 
 def eval_seed(run_seed: int, eval_seed_offset: int, resumes: int, env_steps: int) -> int:
@@ -57,14 +62,21 @@ def evaluate_episodes(
     device: torch.device,
     mode: bool = True,
     record: int = 0,
+    reset_options: list[dict] | None = None,
 ) -> EvalResult:
-    """``episodes`` full episodes with the mode (or sampled) policy; frames of the first ``record`` kept."""
-    returns, lengths, frames = [], [], []
+    """``episodes`` full episodes with the mode (or sampled) policy; frames of the first ``record`` kept.
+
+    ``reset_options``: episode ``k`` resets with ``reset_options[k % len]`` (e.g. Three-Ring's fixed start
+    angles, so every evaluation sees the same starts); the seed still drives everything else.
+    """
+    returns, lengths, frames, stats = [], [], [], []
     devices = [device] if device.type == "cuda" else []
     with torch.random.fork_rng(devices=devices):
         for k in range(episodes):
             torch.manual_seed(seed + k)
-            obs, _ = env.reset(seed=seed + k)
+            options = dict(reset_options[k % len(reset_options)]) if reset_options else None
+            obs, _ = env.reset(seed=seed + k, options=options)
+            info: dict = {}
             state = agent.init_policy_state(1)
             is_first, total, steps, done = True, 0.0, 0, False
             while not done:
@@ -75,7 +87,7 @@ def evaluate_episodes(
                 action, state = agent.act(
                     to_tensor(obs[None], device), to_tensor(np.array([is_first]), device), state, mode=mode
                 )
-                obs, reward, terminated, truncated, _ = env.step(action[0].cpu().numpy())
+                obs, reward, terminated, truncated, info = env.step(action[0].cpu().numpy())
                 total += float(reward)
                 steps += 1
                 is_first, done = False, terminated or truncated
@@ -85,7 +97,8 @@ def evaluate_episodes(
                     frames.append(frame)
             returns.append(total)
             lengths.append(steps)
-    return EvalResult(returns, lengths, frames, seed)
+            stats.append({**(options or {}), **dict(info.get("episode_stats", {}))})
+    return EvalResult(returns, lengths, frames, seed, stats)
 
 
 def evaluate(

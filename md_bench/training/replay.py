@@ -30,7 +30,7 @@ import numpy as np
 from md_bench.atomic import save_npz_atomic
 from md_bench.errors import DamagedFile, first_line
 
-__all__ = ["FIELDS", "STORES", "Replay"]
+__all__ = ["FIELDS", "STORES", "Replay", "read_rows"]
 
 FIELDS = ("obs", "action", "reward", "is_first", "is_last", "is_terminal")
 STORES = ("memory", "disk")
@@ -82,6 +82,33 @@ class Replay:
         self.flushed = np.zeros(num_streams, np.int64)  # rows already on disk per stream
         self.floor = np.zeros(num_streams, np.int64)  # no row below this is sampled (lost rows, disk store)
         self.rng = np.random.default_rng(seed)
+        # Favoured rows (``favour``): a predicate on a row's observation marks rows, and a share of every
+        # batch's windows is drawn among windows that contain one. Off (None) by default.
+        self.flag: Any = None
+        self.favour_fraction = 0.0
+        self.flags = np.zeros((num_streams, self.rows_per_stream), bool)
+
+    def favour(self, predicate: Any, fraction: float) -> None:
+        """Draw ``fraction`` of each batch's windows among windows holding a row where ``predicate(obs)``.
+
+        ``predicate`` maps observations [N, ...] to bools [N]. The flags are a pure function of the stored
+        observations, so they are recomputed, not saved (``restore`` marks the reloaded rows again); the
+        sampler's RNG is the replay's own, so a resumed run draws the same batches.
+        """
+        if not 0.0 <= fraction <= 1.0:
+            raise ValueError(f"favour fraction must lie in [0, 1], got {fraction!r}")
+        self.flag, self.favour_fraction = predicate, float(fraction)
+        self._mark_all()
+
+    def _mark_all(self) -> None:
+        if self.flag is None:
+            return
+        for s in range(self.num_streams):
+            logical = np.arange(self.oldest()[s], self.counts[s])
+            pos = logical % self.rows_per_stream
+            self.flags[s] = False
+            if pos.size:
+                self.flags[s, pos] = np.asarray(self.flag(np.asarray(self.data["obs"][s, pos])), bool)
 
     def nbytes(self) -> int:
         """Bytes the store's arrays take when full (RAM for memory, file size for disk)."""
@@ -103,6 +130,8 @@ class Replay:
             self.data[key][stream, pos] = row[key]
         if self.index is not None:  # written last: a torn row keeps its old index and is not trusted
             self.index[stream, pos] = self.counts[stream]
+        if self.flag is not None:
+            self.flags[stream, pos] = bool(self.flag(np.asarray(row["obs"])[None])[0])
         self.counts[stream] += 1
 
     def num_windows(self, length: int) -> np.ndarray:
@@ -126,10 +155,35 @@ class Replay:
         stream = np.searchsorted(np.cumsum(windows), flat, side="right")
         offset = flat - (np.cumsum(windows) - windows)[stream]
         start = self.oldest()[stream] + offset
+        if self.flag is not None and self.favour_fraction > 0:
+            self._favoured_starts(stream, start, length, rng)
         index = (start[:, None] + np.arange(length)[None]) % self.rows_per_stream
         batch = {key: value[stream[:, None], index] for key, value in self.data.items()}
         batch["is_first"][:, 0] = True
         return batch
+
+    def _favoured_starts(self, stream: np.ndarray, start: np.ndarray, length: int,
+                         rng: np.random.Generator) -> None:
+        """Replace the first ``favour_fraction`` of the windows by windows around favoured rows (in place).
+
+        A favoured row is drawn uniformly among those held, then a valid window start uniformly among the
+        ``length`` starts whose window contains it; without favoured rows the uniform windows stay.
+        """
+        oldest = self.oldest()
+        held = [np.arange(oldest[s], self.counts[s]) for s in range(self.num_streams)]
+        rows = [logical[self.flags[s, logical % self.rows_per_stream]] for s, logical in enumerate(held)]
+        owner = np.concatenate([np.full(len(r), s) for s, r in enumerate(rows)])
+        flagged = np.concatenate(rows)
+        n = int(round(self.favour_fraction * len(start)))
+        if not flagged.size or n == 0:
+            return
+        for k, r in enumerate(rng.integers(0, flagged.size, size=n)):
+            s, j = int(owner[r]), int(flagged[r])
+            low = max(int(oldest[s]), j - length + 1)
+            high = min(j, int(self.counts[s]) - length)
+            if high < low:  # the row sits in a stretch shorter than a window: keep the uniform one
+                continue
+            stream[k], start[k] = s, rng.integers(low, high + 1)
 
     # --- persistence -------------------------------------------------------------------------------
 
@@ -201,6 +255,7 @@ class Replay:
             self.floor = np.maximum(self.floor, self._first_intact())
             self.flushed = counts.copy()
             self.rng.bit_generator.state = state["rng"]
+            self._mark_all()
             return
         self.clear(directory, temporary_only=True)
         loaded, changes = [], []
@@ -239,6 +294,7 @@ class Replay:
         self.counts = counts.copy()
         self.flushed = counts.copy()
         self.rng.bit_generator.state = state["rng"]
+        self._mark_all()
 
     def _first_intact(self) -> np.ndarray:
         """Per stream, the oldest logical row from which every held row still carries its own index."""
@@ -259,6 +315,24 @@ class Replay:
             if match and int(match.group(1)) == stream:
                 found.append((path, (int(match.group(2)), int(match.group(3)))))
         return sorted(found, key=lambda item: item[1])
+
+
+def read_rows(directory: Path, counts: list[int] | np.ndarray) -> list[dict[str, np.ndarray]]:
+    """Every row a memory-store checkpoint holds, per stream, in order (read-only: no file changes).
+
+    For offline analyses of a run's experience (the study's precondition check); rows written after the
+    checkpoint are left out, and evicted rows are simply absent (the first chunk read starts the stream).
+    """
+    streams = []
+    for s, end in enumerate(np.asarray(counts, np.int64)):
+        parts = []
+        for chunk, (first, last) in Replay._chunks(Path(directory), s):
+            if first >= end:
+                continue
+            rows = _read_chunk(chunk, last - first)
+            parts.append({k: v[: int(end) - first] for k, v in rows.items()})
+        streams.append({k: np.concatenate([p[k] for p in parts]) for k in FIELDS} if parts else {})
+    return streams
 
 
 def _read_chunk(path: Path, rows: int) -> dict[str, np.ndarray]:

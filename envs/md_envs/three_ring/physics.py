@@ -88,6 +88,10 @@ class RingDynamics:
         self._start = (x, y)
         self._actions.clear()
 
+    def set_velocity(self, vx: float, vy: float) -> None:
+        """Give the ball a velocity [m/s] (analyses replaying a logged state; episodes start at rest)."""
+        self._body.velocity = (vx, vy)
+
     def ring(self, x: float, y: float) -> int:
         """Ring index (1..3) of a ball centred at (x, y), by radius (the walls sit on the ring borders)."""
         r_sq = x * x + y * y
