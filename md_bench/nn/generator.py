@@ -10,7 +10,8 @@ unimix, so that G's own unimix gives back exactly p(z | s)). The output layers s
 (``outscale``), so an untrained residual G returns s's deterministic state and s's latent distribution, and
 s' stays near the states the decoder and the value heads were trained on. Measured on Three-Ring (state
 obs, 4k env steps): absolute G decoded to ball positions a median 3-6 m off a 1 m field; see
-docs/mind_dreamer.md.
+docs/mind_dreamer.md. ``identity``: no jump at all, s' = (h, z ~ p(z | s)) with the stochastic latent
+resampled (the networks are not used): the baseline that tells what a learned G adds over re-drawing z.
 """
 
 from __future__ import annotations
@@ -25,7 +26,9 @@ from md_bench.nn.layers import MLP, output_linear
 from md_bench.nn.optim import OptimConfig
 from md_bench.nn.rssm import LatentState
 
-__all__ = ["Generator", "GeneratorConfig"]
+__all__ = ["GENERATOR_MODES", "Generator", "GeneratorConfig"]
+
+GENERATOR_MODES = ("residual", "absolute", "identity")
 
 
 @dataclass
@@ -36,7 +39,8 @@ class GeneratorConfig:
     enc_layers: int = 2  # encoder MLP layers on [feat(s), eps]
     dyn_layers: int = 2  # dynamics MLP layers producing the new state
     noise: int = 32  # size of eps (our choice)
-    mode: str = "residual"  # "residual": s' = s + a learned jump; "absolute": s' from scratch (see above)
+    mode: str = "residual"  # "residual": s' = s + a learned jump; "absolute": s' from scratch; "identity":
+    # s' = s with z resampled from p(z | s) (no learned jump; see above)
     unimix: float = 0.01  # uniform mixture of the generated categoricals, as the RSSM's
     outscale: float = 0.0  # init scale of the output layers (0: an untrained residual G returns s)
     norm: str = "layer"  # "layer" or "none"
@@ -58,6 +62,8 @@ class Generator(nn.Module):
 
     def forward(self, start: LatentState, noise: torch.Tensor | None = None) -> LatentState:
         """Generated states [N] from anchors ``start`` [N] (``noise`` [N, noise]; drawn when None)."""
+        if self.cfg.mode == "identity":  # h kept, z redrawn from s's own (unimixed) distribution
+            return LatentState(start.deter, start.dist().sample().to(start.stoch.dtype), start.logits)
         feat = start.feat()
         if noise is None:
             noise = torch.randn(*feat.shape[:-1], self.cfg.noise, device=feat.device, dtype=feat.dtype)
@@ -68,7 +74,8 @@ class Generator(nn.Module):
             deter = deter + torch.atanh(start.deter.float().clamp(-0.999, 0.999))
             logits = logits + self._before_unimix(start.logits.float())
         elif self.cfg.mode != "absolute":
-            raise ValueError(f"unknown generator mode {self.cfg.mode!r}; allowed: residual, absolute")
+            allowed = ", ".join(GENERATOR_MODES)
+            raise ValueError(f"unknown generator mode {self.cfg.mode!r}; allowed: {allowed}")
         deter = torch.tanh(deter)
         dist = OneHotCategorical(logits, unimix=self.cfg.unimix, event_ndims=1)
         return LatentState(deter, dist.sample(), dist.logits)

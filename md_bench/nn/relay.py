@@ -16,7 +16,7 @@ from md_bench.nn.distributions import Distribution
 from md_bench.nn.heads import Head, HeadConfig
 from md_bench.nn.layers import _norm, activation, init_
 
-__all__ = ["PairHead", "hindsight_pairs", "relay_targets"]
+__all__ = ["PairHead", "gap_share", "hindsight_pairs", "relay_targets"]
 
 
 class PairHead(nn.Module):
@@ -87,3 +87,21 @@ def relay_targets(signal: torch.Tensor, boot: torch.Tensor, is_first: torch.Tens
     cont = 1.0 - is_terminal[b, end].to(signal.dtype)
     target = steps.sum(1) + discount ** j.to(signal.dtype) * cont * boot[b, end]
     return target, ~first.any(1)
+
+
+def gap_share(target: torch.Tensor, j: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """Share of the targets' variance that the gap j alone explains (correlation ratio eta^2), 0-dim.
+
+    Var_j(E[target | j]) / Var(target) over the valid pairs: 1 when every target is a function of j (a
+    relay function regressing "how far" rather than "where to"), 0 when the gap tells nothing. 0 when the
+    targets do not vary. A guard of Mind Dreamer's relay step (``guard/ruf_gap_share``).
+    """
+    y, g = target.detach().float()[valid], j[valid]
+    if y.numel() < 2:
+        return torch.zeros((), device=target.device)
+    size = int(g.max()) + 1
+    count = torch.zeros(size, device=y.device).index_add_(0, g, torch.ones_like(y))
+    means = torch.zeros(size, device=y.device).index_add_(0, g, y) / count.clamp(min=1)
+    total = ((y - y.mean()) ** 2).mean()
+    between = (count * (means - y.mean()) ** 2).sum() / y.numel()
+    return torch.where(total > 0, between / total.clamp(min=1e-12), torch.zeros_like(total))
