@@ -1,15 +1,17 @@
-"""Seeds on a common step grid, so curves whose x values do not line up can be averaged and compared.
+"""Each method's seeds on its own uniform step grid, so seeds whose x values do not line up can be averaged.
 
 Per-episode curves (DreamerV3 scores files, a run's `scores.csv`) are first binned into env-step windows
 (`bin_points`): one point per training episode is noise, and the published file logs its episodes in
 clusters two env steps apart, so a grid read off its spacing would be 2 env steps wide.
 
-The grid of a task is uniform: it starts at the earliest step any run of the task logged and has a spacing
-of `grid_step` env steps (by default the median spacing between consecutive logged steps of the task), with
-at most `MAX_GRID` points (the spacing widens to fit), so memory and time stay bounded for any input.
-Each seed is linearly interpolated onto the grid inside its own logged range and is NaN outside it (no
-extrapolation, so no invented values before the first evaluation or after the last one). Seeds logged on the
-same uniform steps land on the grid unchanged.
+The grid belongs to one method on one task (never to the set of sources loaded): it starts at the earliest
+step any seed of that method logged and has a spacing of `grid_step` env steps (by default the median
+spacing between consecutive logged steps of that method's seeds), with at most `MAX_GRID` points (the
+spacing widens to fit), so memory and time stay bounded for any input. Adding another source therefore
+never moves a method's hitting steps: a curve logged every 20k sits beside one logged every 10k, each read
+on its own points. Each seed is linearly interpolated onto the grid inside its own logged range and is NaN
+outside it (no extrapolation, so no invented values before the first evaluation or after the last one).
+Seeds logged on the same uniform steps land on the grid unchanged.
 """
 
 from __future__ import annotations
@@ -20,13 +22,16 @@ import numpy as np
 import pandas as pd
 
 from md_bench.analysis.curves import seed_key
+from md_bench.analysis.labels import NAMES, Names, order_methods, order_tasks
 
 __all__ = [
     "MAX_GRID",
     "Aligned",
+    "align_curves",
     "align_task",
     "bin_points",
     "describe_grids",
+    "grids_of",
     "median_spacing",
     "smooth_rows",
     "steps_text",
@@ -91,7 +96,7 @@ def median_spacing(df: pd.DataFrame) -> float:
 def task_grid(
     task_df: pd.DataFrame, grid_step: float | None = None, max_points: int = MAX_GRID
 ) -> np.ndarray:
-    """Uniform grid over the steps every run of one task logged, at most `max_points` long."""
+    """Uniform grid over the steps the given runs logged (one method's seeds), at most `max_points` long."""
     step = float(grid_step) if grid_step else median_spacing(task_df)
     lo, hi = float(task_df["step"].min()), float(task_df["step"].max())
     n = int(np.floor((hi - lo) / step + 1e-9)) + 1
@@ -100,22 +105,39 @@ def task_grid(
     return lo + step * np.arange(n)
 
 
-def describe_grids(grids: dict[str, np.ndarray]) -> str:
-    """One line: the grid step of every task (grouped when tasks share it), and where the cap widened it."""
-    by_step: dict[str, list[str]] = {}
-    capped = []
-    for task, grid in grids.items():
-        step = float(grid[1] - grid[0]) if grid.size > 1 else 0.0
-        by_step.setdefault(steps_text(step) if grid.size > 1 else "one point", []).append(task)
-        capped += [task] if grid.size >= MAX_GRID else []
-    if len(by_step) == 1:
-        step, tasks = next(iter(by_step.items()))
-        text = f"{step} env steps on every task ({len(tasks)})"
-    else:
-        text = "; ".join(f"{step} env steps on {', '.join(tasks)}" for step, tasks in by_step.items())
+def describe_grids(
+    grids: dict[tuple[str, str], np.ndarray], names: Names = NAMES, fixed: float | None = None
+) -> str:
+    """One line: the grid step of every method (grouped over the tasks that share it), and any widening.
+
+    `grids` maps (method, task) to that method's grid on the task; `fixed` is `--grid-step` when given.
+    """
+    per_method: dict[str, dict[str, list[str]]] = {}
+    capped: dict[str, list[str]] = {}
+    for (algo, task), grid in grids.items():
+        step = steps_text(float(grid[1] - grid[0])) if grid.size > 1 else "one point"
+        per_method.setdefault(algo, {}).setdefault(step, []).append(task)
+        if grid.size >= MAX_GRID:
+            capped.setdefault(algo, []).append(task)
+    parts = []
+    for algo in order_methods(list(per_method)):
+        by_step = per_method[algo]
+        n = sum(len(t) for t in by_step.values())
+        if len(by_step) == 1:
+            step = next(iter(by_step))
+            parts.append(f"{names(algo)} {step} on every task ({n})" if n > 1 else f"{names(algo)} {step}")
+        else:
+            parts.append(f"{names(algo)} " + ", ".join(f"{s} on {', '.join(t)}" for s, t in by_step.items()))
+    how = (
+        f"{steps_text(fixed)} env steps for every method (--grid-step)"
+        if fixed
+        else "each method's own median logged spacing (after binning), from its first logged step, "
+        "whatever else is loaded (--grid-step sets one for all)"
+    )
     hi = max(float(g[-1]) for g in grids.values())
-    note = f"; widened to fit the {MAX_GRID}-point cap on {', '.join(capped)}" if capped else ""
-    return f"Grid step: {text}, up to {steps_text(hi)} env steps{note}."
+    listing = "; ".join(f"{names(a)} on {', '.join(t)}" for a, t in capped.items())
+    note = f"; widened to fit the {MAX_GRID}-point cap for {listing}" if capped else ""
+    return f"Grid: {how}: {'; '.join(parts)}; up to {steps_text(hi)} env steps{note}."
 
 
 def smooth_rows(values: np.ndarray, window: int) -> np.ndarray:
@@ -140,10 +162,10 @@ def _interp_seed(grid: np.ndarray, steps: np.ndarray, returns: np.ndarray) -> np
 
 
 def align_task(task_df: pd.DataFrame, grid_step: float | None = None, smooth: int = 1) -> dict[str, Aligned]:
-    """Every method of one task on the task's grid, optionally smoothed per seed."""
-    grid = task_grid(task_df, grid_step)
+    """Every method of one task, each on its own grid (`task_grid` of its own points), optionally smoothed."""
     out: dict[str, Aligned] = {}
     for algo, group in task_df.groupby("algo", sort=True):
+        grid = task_grid(group, grid_step)
         by_seed = dict(tuple(group.groupby("seed", sort=False)))
         seeds = sorted(by_seed, key=seed_key)
         rows = []
@@ -152,3 +174,18 @@ def align_task(task_df: pd.DataFrame, grid_step: float | None = None, smooth: in
             rows.append(_interp_seed(grid, s["step"].to_numpy(float), s["return"].to_numpy(float)))
         out[str(algo)] = Aligned(grid=grid, values=smooth_rows(np.stack(rows), smooth), seeds=tuple(seeds))
     return out
+
+
+def align_curves(
+    curves: pd.DataFrame, grid_step: float | None = None, smooth: int = 1
+) -> dict[str, dict[str, Aligned]]:
+    """`align_task` of every task, in table order: task -> method -> Aligned."""
+    return {
+        task: align_task(curves[curves["task"] == task], grid_step, smooth)
+        for task in order_tasks(curves["task"].unique())
+    }
+
+
+def grids_of(aligned: dict[str, dict[str, Aligned]]) -> dict[tuple[str, str], np.ndarray]:
+    """(method, task) -> grid, for `describe_grids`."""
+    return {(algo, task): run.grid for task, runs in aligned.items() for algo, run in runs.items()}

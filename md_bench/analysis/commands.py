@@ -80,7 +80,58 @@ def _common(p: argparse.ArgumentParser, default_out: str, no_reps: str) -> None:
         help="show method OLD as NEW (repeatable); N:OLD=NEW renames OLD of the N-th SOURCE only, which "
         "is how two methods of one name (your dreamerv3, the published one) go side by side",
     )
-    p.add_argument("--reps", type=int, default=2000, help=f"bootstrap resamples (default 2000{no_reps})")
+    p.add_argument(
+        "--reps",
+        type=int,
+        default=2000,
+        help=f"bootstrap resamples of every interval: tables' hitting steps, speedups and returns; plots' "
+        f"bands, aggregates, profiles and probability of improvement (default 2000{no_reps})",
+    )
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a whole number >= 1 expected, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"a whole number >= 1 expected, got {text!r}")
+    return value
+
+
+FIGSIZE_PRESETS = {"paper": 6.75, "column": 3.25}
+
+
+def _figsize(text: str) -> tuple[float, float | None]:
+    """--figsize: `W`, `W,H` (inches) or a preset name; (width, height or None = from the layout)."""
+    t = str(text).strip().lower()
+    if t in FIGSIZE_PRESETS:
+        return FIGSIZE_PRESETS[t], None
+    try:
+        values = [float(v) for v in t.replace("x", ",").split(",")]
+    except ValueError:
+        values = []
+    if len(values) not in (1, 2) or not all(0.5 <= v <= 50 for v in values):
+        raise argparse.ArgumentTypeError(
+            f"W or W,H in inches (0.5 to 50) or one of {', '.join(FIGSIZE_PRESETS)} expected, got {text!r}"
+        )
+    return values[0], values[1] if len(values) == 2 else None
+
+
+def _ylim(text: str) -> tuple[str, float, float] | str:
+    """--ylim: `full`, `auto` or `TASK=LO:HI`."""
+    t = str(text).strip()
+    if t in ("full", "auto"):
+        return t
+    task, sep, span = t.partition("=")
+    lo, colon, hi = span.partition(":")
+    try:
+        low, high = float(lo), float(hi)
+    except ValueError:
+        low = high = float("nan")
+    if not sep or not colon or not task.strip() or not low < high:
+        raise argparse.ArgumentTypeError(f"full, auto or TASK=LO:HI with LO < HI expected, got {text!r}")
+    return task.strip(), low, high
+
+
     p.add_argument("--seed", type=int, default=0, help="random state of every bootstrap (default 0)")
     from_curves.add_argument(
         "--include-partial",
@@ -129,10 +180,11 @@ def _common(p: argparse.ArgumentParser, default_out: str, no_reps: str) -> None:
     from_curves.add_argument(
         "--max-of",
         default=None,
-        metavar="METHOD",
-        help="method (id or --label name) whose maximum return per task defines the X%% thresholds and the "
-        "normalised scores instead of the reference's (e.g. the published DreamerV3, where yours did not "
-        "learn a task); speedups still divide by --reference's steps; default the reference",
+        metavar="METHOD|best|SCORE",
+        help="what the X%% thresholds are of, instead of the reference's maximum return per task: another "
+        "method's (id or --label name, e.g. the published DreamerV3), 'best' (the highest maximum of any "
+        "method on the task) or a fixed score on every task (a number, e.g. 1000 for DMC); 'best' and a "
+        "score favour no method; speedups still divide by --reference's steps; default the reference",
     )
     from_curves.add_argument(
         "--ref-max",
@@ -182,7 +234,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--thresholds",
         type=_percents,
         default=(90.0, 85.0, 80.0, 75.0),
-        help="percentages of the reference's maximum (default 90,85,80,75)",
+        help="percentages of the reference's maximum, or of what --max-of names (default 90,85,80,75)",
     )
     t.add_argument(
         "--hit",
@@ -241,8 +293,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--threshold",
         type=float,
         default=90.0,
-        help="learning curves: draw X%% of the reference's maximum and mark where each method reaches it "
-        "(default 90; 0 = none)",
+        help="learning curves: draw X%% of the reference's maximum (or of what --max-of names) and mark "
+        "where each method reaches it (default 90; 0 = none)",
     )
     p.add_argument(
         "--band",
@@ -254,7 +306,39 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--norm-table",
         type=Path,
         default=None,
-        help="CSV task,min,max: min-max normalisation (default: divide by the reference's maximum)",
+        help="CSV task,min,max: min-max normalisation (default: DMC tasks / 1000, their maximum return; "
+        "other tasks / the --max-of or reference maximum)",
+    )
+    p.add_argument(
+        "--figsize",
+        type=_figsize,
+        default=None,
+        metavar="W[,H]|paper|column",
+        help="figure width (and height) in inches, or a preset: paper (6.75 in, a two-column paper's text "
+        "width; the default) or column (3.25 in); text is 7 pt at that size",
+    )
+    p.add_argument(
+        "--columns",
+        type=_positive_int,
+        default=None,
+        help="learning-curve panels per row (default 4, 5 for more than 12 tasks)",
+    )
+    p.add_argument(
+        "--ylim",
+        action="append",
+        type=_ylim,
+        default=None,
+        metavar="full|auto|TASK=LO:HI",
+        help="learning-curve y range: full (DMC panels 0-1000, the default), auto (each panel fits its "
+        "curves) or TASK=LO:HI for one task (repeatable)",
+    )
+    p.add_argument(
+        "--improvement-reps",
+        type=_positive_int,
+        default=None,
+        metavar="N",
+        help="bootstrap resamples of the probability of improvement alone (its slowest panel; default "
+        "--reps)",
     )
     _common(p, "results/plots", "")
     p.set_defaults(func=run_plots)

@@ -39,6 +39,10 @@ _LABELS: dict[str, tuple[str, str | None]] = {
     "md_no_rvf": ("Mind Dreamer", "w/o RVF"),
     "md_no_ruf": ("Mind Dreamer", "w/o RUF"),
     "md_no_mf": ("Mind Dreamer", "w/o L_mf"),
+    # Other methods of the DreamerV3 authors' published scores (results/published/).
+    "drqv2": ("DrQ-v2", None),
+    "curl": ("CURL", None),
+    "sac": ("SAC", None),
 }
 _HORIZON = re.compile(r"md_h(\d+)")
 

@@ -30,13 +30,16 @@ def _interval(cell: Cell, table: Table) -> str:
     return f" [{_number(ci.low, table)}, {_number(ci.high, table)}{hits}]"
 
 
+_BOUNDS = {"±": {"<=": "≤", ">=": "≥"}, r"$\pm$": {"<=": r"$\leq$", ">=": r"$\geq$"}}
+
+
 def cell_text(cell: Cell, table: Table, pm: str = "±") -> str:
     """The printed text of a cell without its mark: `401.2 ± 4.6`, `763.5k [701.0k, 830.0k]`, `N/A`, `-`."""
     if cell.status == "na":
         return "N/A" + _interval(cell, table)
     if not cell.ok or math.isnan(cell.value):
-        return "-"
-    text = _number(cell.value, table)
+        return "-" + (f" ({cell.note})" if cell.note else "")
+    text = _BOUNDS[pm].get(cell.bound, "") + _number(cell.value, table)
     if cell.std is not None:
         text += f" {pm} {_number(cell.std, table)}"
     return text + (f" ({cell.note})" if cell.note else "") + _interval(cell, table)
@@ -128,7 +131,9 @@ def to_csv(table: Table) -> str:
             cell = row.get(m, Cell(status="missing"))
             if cell.status == "missing":
                 continue
-            mean = "N/A" if cell.status == "na" else f"{cell.value:.{table.decimals}f}"
+            mean = {"na": "N/A", "undefined": "-"}.get(cell.status) or (
+                cell.bound + f"{cell.value:.{table.decimals}f}"
+            )
             std = "" if cell.std is None or not cell.ok else f"{cell.std:.{table.decimals}f}"
             line = [task, m, mean, std, cell.marker, cell.note]
             if with_ci:

@@ -21,7 +21,7 @@ from md_bench.analysis.aggregates import (
 )
 from md_bench.analysis.claims import check_claims, format_claims, paper_findings
 from md_bench.analysis.curves import COLUMNS
-from md_bench.analysis.labels import Names
+from md_bench.analysis.labels import Names, is_dmc, order_methods
 from md_bench.analysis.outputs import write_atomic
 from md_bench.analysis.paper import (
     PAPER_BUDGET_K,
@@ -33,7 +33,7 @@ from md_bench.analysis.paper import (
 from md_bench.analysis.render import SUFFIX, render, to_markdown
 from md_bench.analysis.sources import DEFAULT_BIN, SourceSet, load_sources, parse_tasks, resolve_method
 from md_bench.analysis.speedup import speedup_table
-from md_bench.analysis.stats import ThresholdSpec
+from md_bench.analysis.stats import BEST, ThresholdSpec, small_n_note
 from md_bench.analysis.tables import (
     Table,
     mark_table,
@@ -106,16 +106,32 @@ def _reference(args: argparse.Namespace, src: SourceSet) -> str:
     return "dreamerv3"
 
 
-def _max_of(args: argparse.Namespace, src: SourceSet) -> str | None:
-    """--max-of as a method id, or None (the reference's maximum sets the thresholds)."""
+def _max_of(args: argparse.Namespace, src: SourceSet) -> tuple[str | None, float | None]:
+    """--max-of as (method id or BEST, None), (None, a fixed score), or (None, None) = the reference's."""
     if args.max_of is None:
-        return None
+        return None, None
     if src.has_paper:
         raise UserError(
             "--max-of: the paper's thresholds are relative to its DreamerV3 and cannot be changed; "
             "leave out --max-of or the paper SOURCE"
         )
-    return resolve_method(args.max_of, src.methods(), src.names, "--max-of")
+    text = str(args.max_of).strip()
+    if text.lower() == BEST:
+        return BEST, None
+    try:
+        score = float(text)
+    except ValueError:
+        return resolve_method(text, src.methods(), src.names, "--max-of"), None
+    if not (np.isfinite(score) and score > 0):
+        raise UserError(f"--max-of SCORE must be a finite number > 0, got {text!r}")
+    return None, score
+
+
+def _base_column(spec: ThresholdSpec) -> str:
+    """reference_max.csv's value column: `<method>_max`, `best_max` or `score`."""
+    if spec.score is not None:
+        return "score"
+    return f"{spec.base}_max"
 
 
 def _paper(args: argparse.Namespace, src: SourceSet) -> tuple[PaperTables, list[str]]:
@@ -144,7 +160,7 @@ def tables_report(args: argparse.Namespace) -> int:
     src = _sources(args)
     names = src.names
     reference = _reference(args, src)
-    max_of = _max_of(args, src)
+    max_of, score = _max_of(args, src)
     notes = list(src.notes)
     mismatches: list[str] = []
     paper = None
@@ -172,6 +188,7 @@ def tables_report(args: argparse.Namespace) -> int:
         spec = ThresholdSpec(
             reference=reference,
             max_of=max_of,
+            score=score,
             ref_max=args.ref_max,
             hit=args.hit,
             smooth=args.smooth,
@@ -225,7 +242,7 @@ def tables_report(args: argparse.Namespace) -> int:
         print(to_markdown(table))
     if ref_max:
         rows = [[t, f"{m:.6g}"] for t, m in ref_max.items()]
-        written.append(write_atomic(out / "reference_max.csv", _csv_text(["task", f"{spec.base}_max"], rows)))
+        written.append(write_atomic(out / "reference_max.csv", _csv_text(["task", _base_column(spec)], rows)))
     if mismatches:
         text = "Paper marks that do not follow from its numbers:\n" + "\n".join(mismatches) + "\n"
         written.append(write_atomic(out / "marker_mismatches.txt", text))
@@ -284,20 +301,48 @@ def _aggregate_rows(points: dict, intervals: dict) -> list[list[object]]:
 
 
 def _legend_names(src: SourceSet) -> Names:
-    """Display names with their source and seed counts, for the learning-curve legend."""
+    """Display names with their seed counts (`8-10 seeds` where they vary by task), for every legend."""
     assert src.curves is not None
     seeds = src.curves.groupby(["algo", "task"])["seed"].nunique().groupby(level="algo").agg(["min", "max"])
     out = {}
     for m in src.curves["algo"].unique():
         lo, hi = int(seeds.loc[m, "min"]), int(seeds.loc[m, "max"])
         count = f"{lo}" if lo == hi else f"{lo}-{hi}"
-        out[str(m)] = f"{src.names(m)} ({Path(src.origin[m]).name}, {count} seed{'s' if hi > 1 else ''})"
+        out[str(m)] = f"{src.names(m)} ({count} seed{'s' if hi > 1 else ''})"
     return Names(out)
+
+
+def _normalisers(
+    curves, spec: ThresholdSpec, has_base: bool, names: Names, norm_table: Path | None
+) -> tuple[dict[str, tuple[float, float]], str]:
+    """(task -> (min, max)) of the aggregates and the axis label: --norm-table, DMC / 1000, else M_task."""
+    if norm_table:
+        return read_norm_table(norm_table), f"min-max normalised final return ({norm_table.name})"
+    tasks = sorted(set(curves["task"]))
+    scale = {t: (0.0, 1000.0) for t in tasks if is_dmc(t)}
+    others = [t for t in tasks if not is_dmc(t)]
+    if others and not has_base:
+        option = spec.base_option
+        raise UserError(
+            f"{option} method {names(spec.base)!r} has no learning curves to normalise the non-DMC tasks "
+            f"({', '.join(others)}); choose one with {option} or give --norm-table"
+        )
+    if others:
+        maxima = reference_maxima(curves[curves["task"].isin(others)], spec)
+        scale.update({t: (0.0, m) for t, m in maxima.items() if m > 0})
+    if not others:
+        return scale, "final return / 1000 (the DMC maximum)"
+    of = spec.of_text(names)
+    if len(others) == len(tasks):
+        return scale, f"final return / {of}"
+    return scale, f"final return / 1000 on DMC tasks, / {of} on the others"
 
 
 def plots_report(args: argparse.Namespace) -> int:
     """`md-bench plots`: learning curves, aggregates, performance profiles, probability of improvement."""
+    from md_bench.analysis.palette import method_colours
     from md_bench.analysis.plotting import (
+        PAPER_WIDTH,
         plot_aggregates,
         plot_improvement,
         plot_learning_curves,
@@ -319,27 +364,39 @@ def plots_report(args: argparse.Namespace) -> int:
     if src.has_paper:
         notes.append("paper: tables only, so it is not in the figures.")
     curves = src.curves
-    reference = _reference(args, src) if not args.norm_table else None
+    max_of, score = _max_of(args, src)
+    try:
+        reference = _reference(args, src)
+    except UserError:  # no dreamerv3: fine where nothing needs a reference
+        if args.reference is not None or (max_of is None and score is None and not args.norm_table
+                                           and not all(is_dmc(t) for t in set(curves["task"]))):
+            raise
+        reference = None
     spec = ThresholdSpec(
         reference=reference or "",
-        max_of=None if args.norm_table else _max_of(args, src),
+        max_of=max_of,
+        score=score,
         ref_max=args.ref_max,
         smooth=args.smooth,
         grid_step=args.grid_step,
     )
-    if args.norm_table:
-        minmax, ref_max = read_norm_table(args.norm_table), None
-        xlabel = f"Min-max normalised score ({args.norm_table.name})"
-    else:
-        if spec.base not in set(curves["algo"]):
-            option = spec.base_option
-            raise UserError(
-                f"{option} method {names(spec.base)!r} has no learning curves; choose one with "
-                f"{option} or give --norm-table"
-            )
-        minmax, ref_max = None, reference_maxima(curves, spec)
-        xlabel = f"Score / {names(spec.base)}'s maximum return per task"
+    has_base = spec.symmetric or spec.base in set(curves["algo"])
+    if spec.base and not spec.symmetric and not has_base and max_of is not None:
+        raise UserError(
+            f"--max-of method {names(spec.base)!r} has no learning curves; choose one with --max-of"
+        )
+    minmax, xlabel = _normalisers(curves, spec, has_base, names, args.norm_table)
+    ref_max = reference_maxima(curves, spec) if has_base and args.threshold else {}
     level = args.threshold / 100.0 if args.threshold and ref_max else None
+    if args.threshold and not ref_max:
+        notes.append(
+            "No threshold line: no method to take it from (give --reference, or --max-of best|SCORE)."
+        )
+    width, height = args.figsize or (PAPER_WIDTH, None)
+    methods = order_methods(list(curves["algo"].unique()))
+    colours = method_colours(methods)
+    legend_names = _legend_names(src)
+    look = {"colours": colours, "width": width, "height": height}
     written = save_figure(
         plot_learning_curves(
             curves,
@@ -348,20 +405,31 @@ def plots_report(args: argparse.Namespace) -> int:
             args.band,
             args.reps,
             args.seed,
-            names=_legend_names(src),
+            names=legend_names,
             thresholds={t: level * m for t, m in ref_max.items()} if level else None,
-            threshold_label=f"{args.threshold:g}% of {names(spec.base)}'s maximum" if level else "",
+            threshold_label=f"{args.threshold:g}% of {spec.of_text(names)}" if level else "",
+            columns=args.columns,
+            ylim=args.ylim,
+            shift={m: w / 2 for m, w in src.binned.items()},
+            **look,
         ),
         out,
         "curves",
     )
-    matrices, tasks, agg_notes = score_matrices(curves, args.final_window, ref_max, minmax, names)
+    matrices, tasks, agg_notes = score_matrices(curves, args.final_window, None, minmax, names)
     points, intervals = interval_estimates(matrices, args.reps, args.seed)
-    written += save_figure(plot_aggregates(points, intervals, xlabel, names), out, "aggregates")
+    written += save_figure(
+        plot_aggregates(points, intervals, xlabel, legend_names, **look), out, "aggregates"
+    )
     top = max(float(np.max(s)) for s in matrices.values())
     taus = np.linspace(0.0, max(1.0, top) * 1.02, 103)
     profiles, profile_cis = performance_profiles(matrices, taus, args.reps, args.seed)
-    written += save_figure(plot_profiles(taus, profiles, profile_cis, xlabel, names), out, "profiles")
+    written += save_figure(
+        plot_profiles(taus, profiles, profile_cis, xlabel, legend_names, colours=colours,
+                      width=width if args.figsize else PAPER_WIDTH / 2),
+        out,
+        "profiles",
+    )
     written.append(
         write_atomic(
             out / "aggregates.csv",
@@ -387,10 +455,13 @@ def plots_report(args: argparse.Namespace) -> int:
             ),
         )
     )
+    runs = ", ".join(f"{names(m)} {matrices[m].shape[0]}" for m in matrices)
+    few = small_n_note({m: matrices[m].shape[0] for m in matrices}, names)
     lines = [
         f"Aggregates over {len(tasks)} tasks ({xlabel}; final return over the last "
-        f"{args.final_window:.0%} of steps; 95% stratified bootstrap CIs, {args.reps} resamples, seed "
-        f"{args.seed}):",
+        f"{args.final_window:.0%} of steps; [low, high] = 95% stratified percentile bootstrap over runs "
+        f"within each task, {args.reps} resamples, seed {args.seed}; runs per task: {runs}):",
+        *([few] if few else []),
         "",
         "| Method | " + " | ".join(METRICS) + " |",
         "|---|" + "---:|" * len(METRICS),
@@ -406,8 +477,15 @@ def plots_report(args: argparse.Namespace) -> int:
         )
     pairs = improvement_pairs(list(matrices))
     if pairs:
-        poi, poi_ci = probability_of_improvement(matrices, pairs, args.reps, args.seed)
-        written += save_figure(plot_improvement(poi, poi_ci, names), out, "improvement")
+        poi_reps = args.improvement_reps or args.reps
+        poi, poi_ci = probability_of_improvement(matrices, pairs, poi_reps, args.seed)
+        written += save_figure(
+            plot_improvement(
+                poi, poi_ci, names, colours=colours, width=width if args.figsize else PAPER_WIDTH / 2
+            ),
+            out,
+            "improvement",
+        )
         rows = [
             [
                 *k.split(","),
@@ -420,7 +498,8 @@ def plots_report(args: argparse.Namespace) -> int:
         written.append(
             write_atomic(out / "improvement.csv", _csv_text(["x", "y", "p", "ci_low", "ci_high"], rows))
         )
-        lines += ["", "Probability of improvement P(X > Y):"] + [
+        head = f"Probability of improvement P(X > Y) [95% stratified bootstrap, {poi_reps} resamples]:"
+        lines += ["", head] + [
             f"- {names(x)} > {names(y)}: {p} [{lo}, {hi}]" for x, y, p, lo, hi in rows
         ]
     else:

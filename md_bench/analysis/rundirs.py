@@ -23,6 +23,8 @@ __all__ = [
     "Run",
     "describe_curve",
     "find_run_dirs",
+    "code_text",
+    "describe_code",
     "load_results_tree",
     "read_run",
     "read_run_curve",
@@ -56,6 +58,8 @@ class Run:
     curves: tuple[tuple[str, str, str], ...] = ()  # run.json `curves`: (file, curve kind, policy)
 
     @property
+    code: str = ""  # run.json `code` as text (`commit abc1234 (dirty)`, `version 0.1`); "" = unrecorded
+    resumes: tuple[tuple[int, str], ...] = ()  # run.json `resumes`: (env step, code text) of each resume
     def partial(self) -> bool:
         """A run that did not finish (still running, or failed)."""
         return self.status != "done"
@@ -102,6 +106,7 @@ def read_run(path: Path) -> Run:
         )
     return Run(
         path=Path(path),
+    resumes = meta.get("resumes")
         algo=str(meta["algo"]),
         task=canonical_task(str(meta["task"])),
         seed=str(meta["seed"]),
@@ -109,10 +114,46 @@ def read_run(path: Path) -> Run:
         curves=curves,
         **numbers,
     )
+        code=code_text(meta.get("code")),
+        resumes=tuple(
+            (int(r.get("env_step", 0)) if isinstance(r.get("env_step"), int | float) else -1,
+             code_text(r.get("code")))
+            for r in (resumes if isinstance(resumes, list) else [])
+            if isinstance(r, dict)
+        ),
 
 
 def describe_curve(runs: list[Run], curve: str) -> str:
     """Which curve of the runs a number comes from: the file, and the episodes and policy behind it.
+def code_text(code: object) -> str:
+    """run.json `code` (`{commit, dirty, version}`) as text; "" where unrecorded (older runs lack it)."""
+    if not isinstance(code, dict):
+        return ""
+    commit, dirty, version = code.get("commit"), code.get("dirty"), code.get("version")
+    if isinstance(commit, str) and commit:
+        return f"commit {commit[:10]}" + (" (dirty)" if dirty else "")
+    return f"version {version}" if isinstance(version, str) and version else ""
+
+
+def describe_code(runs: list[Run], root: Path) -> str:
+    """Which code versions made the runs, and every resume (where and with which code)."""
+    counts: dict[str, int] = {}
+    for r in runs:
+        counts[r.code] = counts.get(r.code, 0) + 1
+    parts = [f"{code} ({n} run{'s' if n != 1 else ''})" for code, n in sorted(counts.items()) if code]
+    if "" in counts:
+        parts.append(f"unrecorded on {counts['']} run{'s' if counts[''] != 1 else ''} (run.json older than "
+                     "code versions)")
+    text = "code: " + ", ".join(parts)
+    resumed = [
+        f"{r.path.relative_to(root) if r.path != Path(root) else r.path} at "
+        + ", ".join(f"env step {step:,}" + (f" ({code})" if code else "") for step, code in r.resumes)
+        for r in runs
+        if r.resumes
+    ]
+    return text + ("; resumed: " + "; ".join(resumed) if resumed else "; no resume recorded")
+
+
 
     From run.json `curves` where the runs record it (saying so), else from what the training loop writes.
     """

@@ -13,12 +13,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from md_bench.analysis.align import bin_points, median_spacing, steps_text
 from md_bench.analysis.curves import read_scores_json, read_tidy_csv
 from md_bench.analysis.labels import PAPER_METHODS, Label, Names, order_methods
-from md_bench.analysis.rundirs import CURVE_FILES, CURVES, describe_curve, load_results_tree
+from md_bench.analysis.rundirs import CURVE_FILES, CURVES, describe_code, describe_curve, load_results_tree
 from md_bench.errors import UserError
 
 __all__ = [
@@ -53,6 +54,7 @@ class CurveSource:
     notes: list[str] = field(default_factory=list)
     budgets: dict[str, float] = field(default_factory=dict)
     curve_text: str = ""
+    bin_width: float = 0.0  # env steps per window when per-episode points were binned, else 0
 
 
 @dataclass
@@ -67,6 +69,7 @@ class SourceSet:
     budgets: dict[str, float] = field(default_factory=dict)
     paper_renames: dict[str, str] = field(default_factory=dict)  # the paper's method ids -> new ids
     has_paper: bool = False
+    binned: dict[str, float] = field(default_factory=dict)  # method id -> bin width of its binned curves
 
     def methods(self) -> list[str]:
         """Every method id, in the paper's order then alphabetically."""
@@ -120,10 +123,35 @@ def _split_partial(
     return kept, [f"partial seeds ({rule}) excluded (pass --include-partial to include them): {listing}"]
 
 
+def fixed_spacing(curves: pd.DataFrame) -> float | None:
+    """The spacing when every seed logs one point every d env steps (the same d for all), else None."""
+    gaps = curves.groupby(["algo", "task", "seed"])["step"].diff().dropna().to_numpy(float)
+    if gaps.size == 0 or gaps.min() <= 0:
+        return None
+    d = float(np.median(gaps))
+    return d if np.allclose(gaps, d, rtol=1e-6, atol=1e-6) else None
+
+
+def describe_points(curves: pd.DataFrame) -> str:
+    """What the file's points are: fixed-interval (spacing, first step) or irregular, one per episode."""
+    d = fixed_spacing(curves)
+    first = curves.groupby(["algo", "task", "seed"])["step"].min()
+    start = steps_text(float(first.iloc[0])) if first.nunique() == 1 else "varying steps"
+    if d is not None:
+        return f"fixed-interval points, one every {steps_text(d)} env steps from {start}"
+    gaps = curves.groupby(["algo", "task", "seed"])["step"].diff().dropna()
+    return (
+        f"irregular points, {len(curves):,} in all (median gap {steps_text(float(gaps.median()))} env steps)"
+        if len(gaps)
+        else "one point per seed"
+    )
+
+
 def _bin_text(width: float) -> str:
     return (
         f"binned into {steps_text(width)}-env-step windows (--bin): a point at step t is the mean return "
-        f"of the episodes that ended in (t - {steps_text(width)}, t]"
+        f"of the episodes that ended in (t - {steps_text(width)}, t], read at t in the tables (never before "
+        f"its episodes ended) and drawn at t - {steps_text(width / 2)}, the window's centre, in the figures"
     )
 
 
@@ -184,13 +212,20 @@ def load_curves(
             if tasks is None or t in tasks
         }
         text = f"{spec}: {describe_curve(runs, curve)} of each run (--curve {curve})"
+        width = 0.0
         if curve == "train" and bin_steps:
-            curves, text = bin_points(curves, bin_steps), f"{text}, {_bin_text(bin_steps)}"
-        return CurveSource(spec, curves, notes, budgets, text + "; step = env steps.")
-    per_episode = kind == "scores"
-    width = bin_steps if per_episode and bin_steps else None
+            text = f"{text}, one point per episode, {_bin_text(bin_steps)}"
+            curves, width = bin_points(curves, bin_steps), bin_steps
+        else:
+            text = f"{text}, {describe_points(curves)}"
+        text += f"; {describe_code(runs, Path(spec))}"
+        return CurveSource(spec, curves, notes, budgets, text + "; step = env steps.", width)
     curves = read_tidy_csv(Path(spec)) if kind == "csv" else read_scores_json(Path(spec))
     curves = _cut(curves, tasks, max_steps)
+    points = describe_points(curves)
+    # Scores files hold training episodes; binned unless they already are fixed-interval points.
+    per_episode = kind == "scores" and fixed_spacing(curves) is None
+    width = bin_steps if per_episode and bin_steps else None
     curves, notes = _split_partial(curves, include_partial, width)
     if width:
         curves = bin_points(curves, width)
@@ -201,14 +236,16 @@ def load_curves(
         f"{spec}: {n_runs} runs (seeds x tasks x methods) of {curves['algo'].nunique()} method(s) on "
         f"{curves['task'].nunique()} task(s)",
     )
-    if per_episode:
-        text = (
-            f"{spec}: training episodes of the sampled policy (DreamerV3 scores file, one point per episode)"
-        )
-        text += f", {_bin_text(width)}" if width else ", not binned (--bin 0)"
+    if kind == "scores":
+        text = f"{spec}: DreamerV3 scores file (training episodes, as that format holds), {points}"
+        if per_episode:
+            text += f", one per episode; {_bin_text(width) if width else 'not binned (--bin 0)'}"
+        else:
+            text += " as given (not binned: --bin is for per-episode points)"
     else:
-        text = f"{spec}: the returns as given (a tidy CSV does not record which episodes or policy)"
-    return CurveSource(spec, curves, notes, budgets, text + "; step = env steps.")
+        text = f"{spec}: the returns as given, {points} (a tidy CSV does not record which episodes or policy)"
+    text += "; code version: not recorded in the file"
+    return CurveSource(spec, curves, notes, budgets, text + "; step = env steps.", float(width or 0.0))
 
 
 def resolve_method(name: str, methods: list[str], names: Names, what: str = "--reference") -> str:
@@ -327,6 +364,10 @@ def load_sources(
     for src in curve_sources:
         for task, b in src.budgets.items():
             budgets[task] = max(budgets.get(task, 0.0), b)
+    binned = {
+        m: src.bin_width for src, ms in zip(loaded, methods, strict=True) if src is not None and src.bin_width
+        for m in ms
+    }
     return SourceSet(
         specs=list(specs),
         curves=pd.concat([s.curves for s in curve_sources], ignore_index=True) if curve_sources else None,
@@ -336,4 +377,5 @@ def load_sources(
         budgets=budgets,
         paper_renames=paper_renames,
         has_paper=PAPER in kinds,
+        binned=binned,
     )

@@ -3,9 +3,12 @@
 The paper (Tables threshold-90..75) reports "environment steps required to reach X% of DreamerV3's maximum
 return" as "Mean +- Std" but prints one number per cell. Here:
 
-- threshold: tau_X = X/100 * M_task, with M_task = DreamerV3's maximum return on the task, either the maximum
-  over the grid of its seed-mean curve (`ref_max="mean-curve"`, default) or the mean over seeds of each
-  seed's own maximum (`ref_max="per-seed"`), after the optional smoothing;
+- threshold: tau_X = X/100 * M_task, with M_task = DreamerV3's maximum return on the task (or `max_of`'s, or
+  the highest maximum of any method, `max_of="best"`, or a fixed score, `score`), a method's maximum being
+  either the maximum over the grid of its seed-mean curve (`ref_max="mean-curve"`, default) or the mean over
+  seeds of each seed's own maximum (`ref_max="per-seed"`), after the optional smoothing. Only the fixed
+  score and the best method's maximum treat every method alike: a method whose maximum is its last point
+  reaches X% of its own maximum by construction;
 - hitting step: the first grid point at which a curve is >= tau_X; of the method's seed-mean curve
   (`hit="mean-curve"`, default, one number as printed in the paper) or of each seed's curve, reported as
   mean +- std over the seeds that reach it (`hit="per-seed"`, the caption's "Mean +- Std");
@@ -13,7 +16,11 @@ return" as "Mean +- Std" but prints one number per cell. Here:
   `smooth` grid points (1 = none) before both the maximum and the hitting step are read;
 - uncertainty: a percentile bootstrap over seeds (`bootstrap_hits`): the seeds of each method are resampled
   with replacement, the same statistic is read off each resample with tau_X held at its point estimate, and
-  a resample that never reaches tau_X counts as never (+inf), so an interval bound can be "never".
+  a resample that never reaches tau_X counts as never (+inf), so an interval bound can be "never". Each
+  (method, task, statistic) draws from its own generator, seeded by `--seed` and its name (`key_rng`), so a
+  number gets the same interval in every table and whatever else is loaded. With few seeds (< 5) the
+  percentile interval is no 95% interval: it lies within the range of the seeds, which holds the median
+  with probability 1 - 2 / 2^n (75% at n = 3); the footers say so.
 
 The final return of a seed (Table performance-comparison) is the mean of its logged returns in the last
 `final_window` fraction of its own steps (0 = the last logged point).
@@ -21,6 +28,7 @@ The final return of a seed (Table performance-comparison) is the mean of its log
 
 from __future__ import annotations
 
+import zlib
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
@@ -38,14 +46,19 @@ __all__ = [
     "ThresholdSpec",
     "bootstrap_hits",
     "final_returns",
+    "SMALL_N",
     "first_hit",
     "hitting_steps",
+    "key_rng",
+    "small_n_note",
     "percentile_interval",
     "reference_max",
     "resampled_means",
 ]
 
 MODES: tuple[str, ...] = ("mean-curve", "per-seed")
+BEST = "best"  # --max-of best: the highest maximum of any method, per task
+SMALL_N = 5  # seeds below which a percentile interval is the seeds' spread, not a 95% interval
 # Elements of one bootstrap chunk (resamples x seeds x grid points): 2M float64 = 16 MB, whatever the input.
 _CHUNK = 2**21
 
@@ -56,7 +69,8 @@ class ThresholdSpec:
 
     reference: str = "dreamerv3"
     ref_max: str = "mean-curve"
-    max_of: str | None = None  # whose maximum sets the thresholds and normalisers; None = the reference
+    max_of: str | None = None  # whose maximum sets the thresholds: a method, BEST, or None = the reference
+    score: float | None = None  # a fixed score per task instead of any method's maximum (--max-of SCORE)
     hit: str = "mean-curve"
     smooth: int = 1
     grid_step: float | None = None
@@ -74,10 +88,12 @@ class ThresholdSpec:
             raise UserError(f"--grid-step must be > 0 env steps, got {self.grid_step}")
         if self.reps < 0:
             raise UserError(f"--reps must be >= 0 (0 = no intervals), got {self.reps}")
+        if self.score is not None and not self.score > 0:
+            raise UserError(f"--max-of SCORE must be > 0, got {self.score:g}")
 
     @property
     def base(self) -> str:
-        """The method whose maximum return per task defines the X% thresholds and the normalised scores."""
+        """The method whose maximum return per task defines the X% thresholds (BEST: each task's best)."""
         return self.max_of or self.reference
 
     @property
@@ -85,8 +101,33 @@ class ThresholdSpec:
         """The CLI option that chose `base`, for error messages."""
         return "--max-of" if self.max_of else "--reference"
 
+    @property
+    def symmetric(self) -> bool:
+        """Thresholds that favour no method: a fixed score, or the best method's maximum."""
+        return self.score is not None or self.max_of == BEST
+
+    def of_text(self, names: Names = NAMES) -> str:
+        """What X% is taken of, for titles: `Dreamer V3's maximum`, `the best method's maximum`, `1000`."""
+        if self.score is not None:
+            return f"a fixed score of {self.score:g}"
+        if self.max_of == BEST:
+            return "the best method's maximum return"
+        return f"{names(self.base)}'s maximum return"
+
+    def level_base(self, aligned: dict[str, Aligned]) -> tuple[float, str] | None:
+        """M_task and who set it (a method id, or '' for a fixed score); None if `base` has no curves here."""
+        if self.score is not None:
+            return self.score, ""
+        if self.max_of == BEST:
+            maxima = {m: reference_max(run, self.ref_max) for m, run in aligned.items()}
+            best = max(maxima, key=lambda m: maxima[m])
+            return maxima[best], best
+        if self.base not in aligned:
+            return None
+        return reference_max(aligned[self.base], self.ref_max), self.base
+
     def describe(self, names: Names = NAMES) -> str:
-        """One line stating every choice."""
+        """One line stating every choice, the threshold's base named as the first thing."""
         maximum = (
             "the maximum of its seed-mean curve"
             if self.ref_max == "mean-curve"
@@ -98,11 +139,28 @@ class ThresholdSpec:
             else "first grid step where each seed reaches it, mean +- std over the seeds that do "
             "(k/n = seeds that reach it)"
         )
-        grid = f"{self.grid_step:g} env steps" if self.grid_step else "the median logged spacing of the task"
+        grid = (
+            f"{self.grid_step:g} env steps (--grid-step)"
+            if self.grid_step
+            else "each method's own median logged spacing"
+        )
         smooth = f"trailing mean over {self.smooth} grid points" if self.smooth > 1 else "none"
+        if self.score is not None:
+            base = f"a fixed score of {self.score:g} on every task (--max-of {self.score:g}; symmetric)"
+        elif self.max_of == BEST:
+            base = (
+                f"the best method's maximum return per task (--max-of best; symmetric), a method's maximum "
+                f"being {maximum}"
+            )
+        else:
+            option = "--max-of" if self.max_of else "--reference"
+            base = (
+                f"{names(self.base)}'s maximum return per task ({option}; not symmetric: it favours "
+                f"{names(self.base)}), {maximum}"
+            )
         return (
-            f"Threshold X% = X/100 x {names(self.base)}'s maximum return per task, {maximum}; "
-            f"hitting step = {hit}; seeds interpolated onto a grid spaced by {grid}; smoothing: {smooth}."
+            f"Threshold X% = X/100 x {base}; hitting step = {hit} (a hit at step 0 is a hit); seeds "
+            f"interpolated onto a grid spaced by {grid}; smoothing: {smooth}."
         )
 
     def describe_intervals(self) -> str:
@@ -110,11 +168,31 @@ class ThresholdSpec:
         if not self.reps:
             return "No intervals (--reps 0)."
         return (
-            f"[low, high] = {self.confidence:.0%} percentile-bootstrap interval over seeds ({self.reps} "
-            f"resamples of each method's seeds, seed {self.seed}; the threshold is held at its point "
-            "estimate); N/A in an interval = those resamples never reach the threshold; '; k/n' = only k of "
-            "n resamples reach it; no interval for a single seed."
+            f"[low, high] = {self.confidence:.0%} percentile bootstrap over the n seeds of the cell (n in "
+            f"'Seeds per'; {self.reps} resamples of each method's seeds, seed {self.seed}, one generator "
+            "per method and task; the threshold is held at its point estimate); N/A in an interval = those "
+            "resamples never reach the threshold; '; k/n' = only k of n resamples reach it; no interval for "
+            "a single seed."
         )
+
+
+def key_rng(seed: int, *key: object) -> np.random.Generator:
+    """A generator of its own for one (method, task, statistic): the same draws whatever else is computed."""
+    return np.random.default_rng([seed, zlib.crc32("|".join(map(str, key)).encode())])
+
+
+def small_n_note(seeds: dict[str, int], names: Names = NAMES) -> str | None:
+    """The footer line for methods with fewer than SMALL_N seeds (their intervals are the seeds' spread)."""
+    few = {m: n for m, n in seeds.items() if 1 < n < SMALL_N}
+    if not few:
+        return None
+    listing = ", ".join(f"{names(m)} (n = {n})" for m, n in few.items())
+    n = min(few.values())
+    return (
+        f"Few seeds: {listing}. With n < {SMALL_N} a percentile interval is not a 95% interval: it lies "
+        f"within the range of the n seeds, which holds the median with probability 1 - 2/2^n "
+        f"({1 - 2 / 2**n:.0%} at n = {n}); read it as the seeds' spread."
+    )
 
 
 @dataclass(frozen=True)

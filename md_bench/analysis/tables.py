@@ -14,16 +14,18 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import pandas as pd
 
-from md_bench.analysis.align import Aligned, align_task, describe_grids, steps_text
-from md_bench.analysis.labels import NAMES, Names, order_methods, order_tasks
+from md_bench.analysis.align import Aligned, align_curves, describe_grids, grids_of, steps_text
+from md_bench.analysis.labels import NAMES, Names, order_methods, order_tasks, task_label
 from md_bench.analysis.stats import (
+    BEST,
     Interval,
     ThresholdSpec,
     bootstrap_hits,
     final_returns,
     hitting_steps,
+    key_rng,
     percentile_interval,
-    reference_max,
+    small_n_note,
 )
 from md_bench.errors import UserError
 
@@ -39,6 +41,7 @@ __all__ = [
     "return_at_hits_tables",
     "return_at_tables",
     "seed_count_note",
+    "seeds_per_method",
     "threshold_tables",
 ]
 
@@ -47,7 +50,10 @@ NAN = float("nan")
 
 @dataclass(frozen=True)
 class Cell:
-    """One table entry. `status` is `ok`, `na` (threshold never reached) or `missing` (no data).
+    """One table entry: `status` `ok`, `na` (never reached), `missing` (no data) or `undefined` (no value).
+
+    `undefined` is a cell that can have no value, e.g. a speedup with a hit at step 0; `note` says why and
+    it prints as `- (note)`.
 
     `ci` is a bootstrap interval; `boot` keeps its resampled values (thousands of env steps, +inf = never)
     so the speedup tables can form intervals of ratios from the same resamples.
@@ -60,6 +66,7 @@ class Cell:
     status: str = "ok"
     ci: Interval | None = None
     boot: np.ndarray | None = field(default=None, compare=False, repr=False)
+    bound: str = ""  # "<=" or ">=": the value is a bound (one side censored at the budget)
 
     @property
     def ok(self) -> bool:
@@ -218,39 +225,60 @@ def _threshold_cell(
     return Cell(value=float(reached.mean()), std=float(reached.std()), note=note, **extra)
 
 
+def seeds_per_method(curves: pd.DataFrame) -> dict[str, int]:
+    """The smallest seed count of each method over its tasks (the n its intervals rest on)."""
+    counts = curves.groupby(["algo", "task"])["seed"].nunique().groupby(level="algo").min()
+    return {m: int(counts[m]) for m in order_methods(list(counts.index))}
+
+
+def _at_last_point(run: Aligned) -> bool:
+    """The seed-mean curve's maximum is its last point: X% of it is reached by construction."""
+    curve = run.mean_curve()
+    ok = np.flatnonzero(~np.isnan(curve))
+    return ok.size > 1 and int(np.nanargmax(curve)) == int(ok[-1])
+
+
+def _check_base(curves: pd.DataFrame, spec: ThresholdSpec) -> None:
+    if spec.score is None and spec.max_of != BEST and spec.base not in set(curves["algo"]):
+        option = spec.base_option
+        raise UserError(
+            f"{option} method {spec.base!r} is not in the source (methods: "
+            f"{', '.join(order_methods(curves['algo'].unique()))}); choose one with {option}"
+        )
+
+
 def threshold_tables(
     curves: pd.DataFrame,
     spec: ThresholdSpec,
     percents: tuple[float, ...] = (90, 85, 80, 75),
     names: Names = NAMES,
 ) -> tuple[list[Table], dict[str, float]]:
-    """Env steps (k) to reach X% of the reference's maximum per task (Tables threshold-90..75), and M_task.
+    """Env steps (k) to reach X% of M_task per task (Tables threshold-90..75), and M_task.
 
-    With `spec.reps` > 0 every cell also gets a bootstrap interval over its method's seeds (one set of
-    resamples per method and task, shared by all thresholds), drawn in a fixed order from `spec.seed`.
+    M_task is the reference's maximum, `--max-of`'s, the best method's or a fixed score (`spec`). With
+    `spec.reps` > 0 every cell also gets a bootstrap interval over its method's seeds (one generator per
+    method and task, shared by all thresholds, so loading other methods never changes it).
     """
-    if spec.base not in set(curves["algo"]):
-        option = spec.base_option
-        raise UserError(
-            f"{option} method {spec.base!r} is not in the source (methods: "
-            f"{', '.join(order_methods(curves['algo'].unique()))}); choose one with {option}"
-        )
+    _check_base(curves, spec)
     tasks, methods = order_tasks(curves["task"].unique()), order_methods(curves["algo"].unique())
-    rng = np.random.default_rng(spec.seed)
     ref_max: dict[str, float] = {}
     cells: dict[float, dict[tuple[str, str], Cell]] = {p: {} for p in percents}
-    grids = {}
-    no_ref = []
-    for task in tasks:
-        aligned = align_task(curves[curves["task"] == task], spec.grid_step, spec.smooth)
-        grids[task] = next(iter(aligned.values())).grid
-        if spec.base not in aligned:
+    aligned_all = align_curves(curves, spec.grid_step, spec.smooth)
+    no_ref, at_last, best_of = [], [], []
+    for task, aligned in aligned_all.items():
+        base = spec.level_base(aligned)
+        if base is None:
             no_ref.append(task)
             continue
-        ref_max[task] = reference_max(aligned[spec.base], spec.ref_max)
+        ref_max[task], who = base
+        if who and spec.ref_max == spec.hit == "mean-curve" and _at_last_point(aligned[who]):
+            at_last.append(f"{names(who)} on {task_label(task)}")
+        if spec.max_of == BEST:
+            best_of.append(f"{task_label(task)} {names(who)} ({ref_max[task]:.1f})")
         levels = [p / 100.0 * ref_max[task] for p in percents]
         for algo in order_methods(list(aligned)):
             run = aligned[algo]
+            rng = key_rng(spec.seed, "hits", algo, task)
             boots = bootstrap_hits(run, levels, spec.hit, spec.reps, rng) if spec.reps else None
             for i, (p, level) in enumerate(zip(percents, levels, strict=True)):
                 cells[p][(task, algo)] = _threshold_cell(
@@ -262,18 +290,28 @@ def threshold_tables(
                 )
     footer = [
         spec.describe(names),
-        describe_grids(grids),
+        describe_grids(grids_of(aligned_all), names, spec.grid_step),
         "N/A = the threshold is never reached within the logged steps.",
         spec.describe_intervals(),
         seed_count_note(curves, names),
     ]
+    if spec.reps:
+        few = small_n_note(seeds_per_method(curves), names)
+        footer += [few] if few else []
+    if best_of:
+        footer.append("Best maximum per task: " + "; ".join(best_of) + ".")
+    if at_last:
+        footer.append(
+            "Maximum at the last logged point (so that method reaches every X% of it by construction, "
+            f"at its last step at the latest): {', '.join(at_last)}; --max-of SCORE or best is symmetric."
+        )
     if no_ref:
         footer.append(f"No {names(spec.base)} runs (no threshold) on: {', '.join(no_ref)}.")
     tables = [
         mark_table(
             Table(
                 key=f"threshold_{p:g}",
-                title=f"Env steps (k) to reach {p:g}% of {names(spec.base)}'s maximum return",
+                title=f"Env steps (k) to reach {p:g}% of {spec.of_text(names)}",
                 tasks=tasks,
                 methods=methods,
                 cells=cells[p],
@@ -298,14 +336,19 @@ def _seed_values_at(run: Aligned, step: float) -> np.ndarray:
     return out
 
 
-def _return_cell(run: Aligned, step: float, spec: ThresholdSpec, rng: np.random.Generator) -> Cell | None:
-    """The seeds' mean return at ``step`` (+- std, bootstrap CI of the mean); None if no seed logged it."""
+def _return_cell(run: Aligned, step: float, spec: ThresholdSpec, key: tuple[str, str]) -> Cell | None:
+    """The seeds' mean return at ``step`` (+- std, bootstrap CI of the mean); None if no seed logged it.
+
+    `key` (method, task) and the step seed the resampling, so the same return gets the same interval in
+    every table that prints it.
+    """
     values = _seed_values_at(run, step)
     values = values[~np.isnan(values)]
     if values.size == 0:
         return None
     ci = None
     if spec.reps and values.size > 1:
+        rng = key_rng(spec.seed, "return", *key, f"{round(step, 3):.10g}")
         means = values[rng.integers(0, values.size, size=(spec.reps, values.size))].mean(axis=1)
         ci = percentile_interval(means, spec.confidence)
     n = len(run.seeds)
@@ -316,16 +359,19 @@ def _return_cell(run: Aligned, step: float, spec: ThresholdSpec, rng: np.random.
 
 
 def _return_footer(grids: dict, spec: ThresholdSpec, curves: pd.DataFrame, names: Names) -> list[str]:
-    return [
+    lines = [
         "Return at S = each seed's curve at env step S (linear between its grid points; a seed that did not "
         "log S is left out, '(k/n seeds)'); mean +- std over seeds (ddof=0).",
-        describe_grids(grids),
-        f"[low, high] = {spec.confidence:.0%} percentile-bootstrap interval of the seed mean "
-        f"({spec.reps} resamples of the seeds, seed {spec.seed}); none for a single seed."
+        describe_grids(grids, names, spec.grid_step),
+        f"[low, high] = {spec.confidence:.0%} percentile bootstrap of the mean of the n seeds of the cell "
+        f"(n in 'Seeds per'; {spec.reps} resamples, seed {spec.seed}, one generator per method, task and "
+        "step, so a return has the same interval in every table); none for a single seed."
         if spec.reps
         else "No intervals (--reps 0).",
         seed_count_note(curves, names),
     ]
+    few = small_n_note(seeds_per_method(curves), names) if spec.reps else None
+    return lines + ([few] if few else [])
 
 
 def return_at_hits_tables(
@@ -341,12 +387,8 @@ def return_at_hits_tables(
             f"--at-hits method {of!r} has no learning curves (methods with curves: "
             f"{', '.join(order_methods(curves['algo'].unique()))})"
         )
-    rng = np.random.default_rng(spec.seed)
-    aligned = {
-        task: align_task(curves[curves["task"] == task], spec.grid_step, spec.smooth)
-        for task in order_tasks(curves["task"].unique())
-    }
-    grids = {task: next(iter(a.values())).grid for task, a in aligned.items()}
+    aligned = align_curves(curves, spec.grid_step, spec.smooth)
+    grids = grids_of(aligned)
     tables = []
     drawn: dict[tuple[str, float], Cell | None] = {}
     for thr in thresholds:
@@ -359,7 +401,7 @@ def return_at_hits_tables(
                     continue
                 key = (task, hit.value)  # one draw per step, so equal steps print equal intervals
                 if key not in drawn:
-                    drawn[key] = _return_cell(aligned[task][of], hit.value * 1000.0, spec, rng)
+                    drawn[key] = _return_cell(aligned[task][of], hit.value * 1000.0, spec, (of, task))
                 cell = drawn[key]
                 at = f"at {steps_text(hit.value * 1000.0)}"
                 cells[(task, algo)] = MISSING if cell is None else replace(
@@ -397,15 +439,13 @@ def return_at_tables(
     a method reached the threshold. One table per step; seeds that did not log that step are left out.
     """
     tasks, methods = order_tasks(curves["task"].unique()), order_methods(curves["algo"].unique())
-    rng = np.random.default_rng(spec.seed)
     cells: dict[float, dict[tuple[str, str], Cell]] = {s: {} for s in steps}
-    grids = {}
-    for task in tasks:
-        aligned = align_task(curves[curves["task"] == task], spec.grid_step, spec.smooth)
-        grids[task] = next(iter(aligned.values())).grid
+    aligned_all = align_curves(curves, spec.grid_step, spec.smooth)
+    grids = grids_of(aligned_all)
+    for task, aligned in aligned_all.items():
         for algo in order_methods(list(aligned)):
             for step in steps:
-                cell = _return_cell(aligned[algo], step, spec, rng)
+                cell = _return_cell(aligned[algo], step, spec, (algo, task))
                 if cell is not None:
                     cells[step][(task, algo)] = cell
     footer = _return_footer(grids, spec, curves, names)
@@ -428,12 +468,12 @@ def return_at_tables(
 
 
 def reference_maxima(curves: pd.DataFrame, spec: ThresholdSpec) -> dict[str, float]:
-    """M_task for every task the `spec.base` method ran (the normaliser of the aggregates)."""
+    """M_task (as `spec` defines it) for every task that has it: the plots' threshold lines."""
     out = {}
-    for task, task_df in curves.groupby("task"):
-        aligned = align_task(task_df, spec.grid_step, spec.smooth)
-        if spec.base in aligned:
-            out[str(task)] = reference_max(aligned[spec.base], spec.ref_max)
+    for task, aligned in align_curves(curves, spec.grid_step, spec.smooth).items():
+        base = spec.level_base(aligned)
+        if base is not None:
+            out[task] = base[0]
     return out
 
 

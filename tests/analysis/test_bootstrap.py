@@ -134,9 +134,9 @@ def test_bounded_memory_on_a_scores_file_shaped_like_dmc_vision(tmp_path, make_s
     finally:
         tracemalloc.stop()
     assert peak < 64 * 2**20, f"peak {peak / 2**20:.1f} MB"
-    assert "widened to fit the 1000-point cap on task_0, task_1, task_2" in tables[0].footer[1]
+    assert "widened to fit the 1000-point cap for Dreamer V3 on task_0, task_1, task_2" in tables[0].footer[1]
     # Binned (the default), every task has 100 points 10k apart and the footer says so.
     binned = load_curves(str(path)).curves
     assert sorted(set(binned["step"])) == [10e3 * k for k in range(1, 101)]
     (t90,), _ = threshold_tables(binned, ThresholdSpec(), (90,))
-    assert "Grid step: 10k env steps on every task (3), up to 1M env steps." in t90.footer
+    assert "Dreamer V3 10k on every task (3); up to 1M env steps." in t90.footer[1]

@@ -170,10 +170,12 @@ def test_tables_and_plots_with_the_thresholds_of_another_method(tree, tmp_path, 
     assert "| Walker Walk | 2.00x |" in printed
     plots = tmp_path / "plots"
     assert run_cli(["plots", str(tree), *argv, "--reps", "20", "--out", str(plots)]) == 0
-    assert "Score / Mind Dreamer 15 Horizon's maximum return per task" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "final return / 1000 (the DMC maximum)" in printed
     agg = pd.read_csv(plots / "aggregates.csv")
-    # Final return = the 70k point, 70 (seed offsets -1, +1 cancel), over md_h15's maximum 100 -> 0.70.
-    assert agg[(agg.method == "dreamerv3") & (agg.metric == "Mean")]["point"].item() == pytest.approx(0.70)
+    # DMC aggregates divide by 1000 whatever --max-of says (no method's own curve sets them): final return =
+    # the 70k point, 70 (seed offsets -1, +1 cancel) -> 0.07.
+    assert agg[(agg.method == "dreamerv3") & (agg.metric == "Mean")]["point"].item() == pytest.approx(0.07)
 
 
 def test_tables_return_at_steps(tree, tmp_path, capsys):
@@ -199,8 +201,8 @@ def test_plots_write_png_and_pdf(tree, tmp_path, capsys):
         assert (out / f"{stem}.pdf").read_bytes()[:5] == b"%PDF-"
     agg = pd.read_csv(out / "aggregates.csv")
     iqm = agg[(agg.method == "dreamerv3") & (agg.metric == "Mean")].iloc[0]
-    # Final returns over the last 10% (steps 90k, 100k): (89 + 99) / 2 and (91 + 101) / 2; mean 95 / max 100.
-    assert iqm["point"] == pytest.approx(0.95)
+    # Final returns over the last 10% (steps 90k, 100k): (89 + 99) / 2 and (91 + 101) / 2; mean 95 / 1000.
+    assert iqm["point"] == pytest.approx(0.095)
     poi = pd.read_csv(out / "improvement.csv")
     assert list(poi[["x", "y"]].itertuples(index=False, name=None)) == [("md_h15", "dreamerv3")]
     printed = capsys.readouterr().out

@@ -21,17 +21,22 @@ def test_learning_curves_axes_threshold_marks_and_legend(make_tidy):
         curves, reps=10, names=names, thresholds={"walker_walk": 900.0}, threshold_label="90% of max"
     )
     ax = fig.axes[0]
-    assert ax.get_ylim() == (0.0, 1000.0)
+    # DMC returns up to 1000, with room under 0 for the rows of hitting triangles.
+    lo, hi = ax.get_ylim()
+    assert hi == 1000.0 and -200 < lo < 0
     fmt = ax.xaxis.get_major_formatter()
     assert [fmt(x, 0) for x in (0, 250_000, 1_000_000)] == ["0", "250k", "1M"]
     assert any(line.get_ydata()[0] == 900.0 and line.get_linestyle() == ":" for line in ax.get_lines())
-    # The seed means reach 900 at 750k (dreamerv3) and 250k (md_h15, 950): one triangle each, at the line.
+    # The seed means reach 900 at 750k (dreamerv3) and 250k (md_h15, 950): one triangle each, in a row of
+    # its own at the panel's foot (axes fraction), so two hits at the same step cannot hide each other.
     marks = sorted(
         (float(line.get_xdata()[0]), float(line.get_ydata()[0]))
         for line in ax.get_lines()
-        if line.get_marker() == "v"
+        if line.get_marker() == "^"
     )
-    assert marks == [(250_000.0, 900.0), (750_000.0, 900.0)]
+    assert [x for x, _ in marks] == [250_000.0, 750_000.0]
+    rows = [y for _, y in sorted(marks, key=lambda m: m[0] == 250_000.0)]  # dreamerv3's row, then md_h15's
+    assert rows[0] < rows[1] < 0.2
     legend = [t.get_text() for t in fig.legends[0].get_texts()]
     assert legend == ["Dreamer V3 (p.json.gz, 2 seeds)", "MD (runs, 1 seed)", "90% of max"]
 

@@ -41,7 +41,8 @@ def test_per_episode_points_are_binned_into_windows_ending_at_multiples_of_the_b
     assert src.curves["step"].tolist() == [10e3, 20e3, 30e3]
     assert src.curves["return"].tolist() == [2.5, 5.0, 6.0]
     assert "binned into 10k-env-step windows" in src.curve_text
-    assert "training episodes of the sampled policy" in src.curve_text
+    assert "DreamerV3 scores file (training episodes" in src.curve_text
+    assert "irregular points, 6 in all" in src.curve_text
     unbinned = load_curves(str(path), bin_steps=0)
     assert unbinned.curves["step"].tolist() == [2e3, 4e3, 8e3, 10e3, 12e3, 25e3]
     assert "not binned (--bin 0)" in unbinned.curve_text
@@ -187,7 +188,7 @@ def test_tables_with_two_sources_labels_and_export(runs_and_published, tmp_path,
     # 90% of the reference's 50 = 45: dreamerv3 at 90k, md_h15 (reaches 45 at 45k) at the 50k grid point.
     assert "| Walker Walk | <u>90.0k</u> | **50.0k** |" in printed
     assert "| Walker Walk | 1.80x |" in printed
-    assert "Grid step: 10k env steps on every task (1), up to 100k env steps." in printed
+    assert "Dreamer V3 10k; MD (ours) 10k; up to 100k env steps." in printed
     merged = pd.read_csv(export)
     assert list(merged.columns) == ["algo", "task", "seed", "step", "return"]
     assert merged.groupby("algo")["seed"].nunique().to_dict() == {"dreamerv3": 3, "md_h15": 2}

@@ -117,7 +117,9 @@ def test_speedups_exclude_na_or_count_it_at_the_budget():
     assert rows["Mean of ratios"]["md"].note == "2/3"
     assert any("N/A excluded" in line for line in ex.footer)
     bud = speedup_table(thr, "dreamerv3", "budget", {"t1": 1000.0, "t2": 1000.0, "t3": 800.0})
-    assert bud.cell("t3", "md").value == 0.5 and bud.cell("t3", "md").note == "at budget"  # 400 / 800
+    # 400 / 800, an upper bound: md never reached it, so its true steps are at least the budget.
+    assert bud.cell("t3", "md").value == 0.5 and bud.cell("t3", "md").note == "method at budget"
+    assert bud.cell("t3", "md").bound == "<=" and "≤0.50x" in to_markdown(bud)
     assert dict(bud.summary)["Mean of ratios"]["md"].value == pytest.approx((2 + 3 + 0.5) / 3)
     assert any("N/A counted at the budget" in line for line in bud.footer)
 
