@@ -12,7 +12,6 @@ import os
 import platform
 import random
 import signal
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -126,6 +125,7 @@ class _StopFlag:
         if self.signal is not None and signum == signal.SIGINT:
             raise KeyboardInterrupt
         self.signal = signal.Signals(signum).name
+        note(f"md-bench: {self.signal}: stopping after this update, writing a checkpoint")  # at once
 
     def __exit__(self, *exc: Any) -> None:
         for sig, handler in self._previous.items():
@@ -299,7 +299,7 @@ class _Trainer:
                 while c.next_checkpoint <= c.env_steps:  # advanced first: the checkpoint saves the next one
                     c.next_checkpoint += cfg.run.checkpoint_every
                 self.checkpoint()
-            progress.update(c.env_steps, c.updates, c.last_eval)
+            progress.update(c.env_steps, c.updates, c.last_eval, c.last_eval_step)
         pool.close()
         if c.last_eval_step != c.env_steps:  # always end on an evaluation at the final step
             self.evaluate()
@@ -409,6 +409,16 @@ def make_eval_env(cfg: ExperimentConfig, env: Any, video: bool) -> Any:
     return md_envs.make(cfg.env.task, obs_type=cfg.env.obs or None, render_mode="rgb_array")
 
 
+def startup_line(cfg: ExperimentConfig, path: Path, device: torch.device, env_steps: int) -> str:
+    """What a run is about to do, printed first: where, on what, which run, how long."""
+    threads = torch.get_num_threads()
+    obs = cfg.env.obs or "default obs"
+    start = f"from env step {env_steps}" if env_steps else "from step 0"
+    return (f"md-bench: run {path}: {cfg.algo} on {cfg.env.task} ({obs}), preset {cfg.preset}, "
+            f"{cfg.run.steps} env steps ({start}), device {device}, {threads} torch "
+            f"thread{'s' if threads != 1 else ''}")
+
+
 def _deterministic_algorithms() -> None:
     """Ask torch for deterministic kernels (CUDA: cuBLAS needs its workspace setting before first use)."""
     os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
@@ -516,9 +526,8 @@ def _train(
             group=f"{cfg.algo}-{task}",
             config=cfg.to_dict(),
         )
-    progress = Progress(
-        cfg.run.steps, trainer.counters.env_steps, enabled=cfg.run.progress and sys.stderr.isatty()
-    )
+    say(startup_line(cfg, run.path, trainer.device, trainer.counters.env_steps))
+    progress = Progress(cfg.run.steps, trainer.counters.env_steps, bar=cfg.run.progress)
     try:
         status = trainer.run_loop(stop, progress)
         trainer.checkpoint()
