@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 from md_bench import __version__
-from md_bench.errors import EXIT_DONE, EXIT_FAILED, EXIT_STOPPED, EXIT_USER_ERROR, UserError
+from md_bench.errors import EXIT_DONE, EXIT_FAILED, EXIT_STOPPED, EXIT_USER_ERROR, UserError, first_line
+from md_bench.paths import check_output_dir
 
 __all__ = ["main"]
 
@@ -41,6 +43,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from md_bench.training import RunFailed, default_run_dir, train
     from md_bench.training.config import resolve_config, suite_preset
     from md_bench.training.loop import preflight
+    from md_bench.training.memory import check_replay_fits
 
     load_plugins()
     flags = {"run.steps": args.steps, "run.device": args.device, "env.obs": args.obs}
@@ -60,6 +63,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return 0
     preflight(cfg)  # a bad value or a missing device fails here, before the run directory exists
     out = Path(args.out) if args.out else default_run_dir(cfg)
+    check_output_dir(out, "--out" if args.out else "the run directory")
+    check_replay_fits(cfg, out)
     try:
         with RunLock(out):  # a start that fails before run.json exists removes what the lock made
             result = train(cfg, out, restart=args.restart)
@@ -73,13 +78,28 @@ def _cmd_run(args: argparse.Namespace) -> int:
     note = f" ({result.message})" if result.message else ""
     word = "stopped" if result.status == "running" else result.status
     print(f"{word}: {result.path} at {result.env_steps} env steps, last eval return {last}{note}")
+    if result.status == "done" and not result.message:
+        _print_references(cfg, result.env_steps, result.last_eval)
     return EXIT_DONE if result.status == "done" else EXIT_STOPPED
+
+
+def _print_references(cfg, env_steps: int, last_eval: float | None) -> None:
+    """What the run learned beside random actions, the scripted expert and committed runs (never fatal)."""
+    from md_bench.training.reference import reference_lines
+
+    try:
+        lines = reference_lines(cfg, env_steps, last_eval)
+    except Exception as error:  # noqa: BLE001 - the run is done; a missing reference must not fail it
+        lines = [f"references not computed: {first_line(error)}"]
+    for line in lines:
+        print(line, flush=True)
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
     from md_bench.launch.plugins import load_plugins
     from md_bench.training.eval_run import EVAL_LOG, evaluate_run
 
+    _check_eval_args(args)  # before anything is loaded
     load_plugins()
     r = evaluate_run(Path(args.run_dir), args.episodes, args.checkpoint, args.video, args.sample, args.seed,
                      args.device)
@@ -89,11 +109,40 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_eval_args(args: argparse.Namespace) -> None:
+    """``md-bench eval``'s values, checked before the run's checkpoint is loaded (that takes seconds)."""
+    if args.seed is not None and not 0 <= args.seed < 2**32:
+        raise UserError(f"--seed must be in 0..2**32-1, got {args.seed}")
+    if args.episodes is not None and args.episodes < 1:
+        raise UserError(f"--episodes must be >= 1, got {args.episodes}")
+    device = args.device
+    if not (device in ("auto", "cpu", "cuda") or device.startswith("cuda:")):
+        raise UserError(f"unknown --device {device!r}; allowed: auto, cpu, cuda, cuda:N")
+    from md_bench.training.loop import resolve_device
+
+    resolve_device(device)  # cuda without one: refused here
+
+
+def _env_steps(text: str) -> int:
+    """``--steps``: env steps as ``100000``, ``1e5``, ``100k`` or ``0.1M`` (as ``--max-steps`` reads them)."""
+    t = str(text).strip().lower()
+    scale = {"k": 1_000, "m": 1_000_000}.get(t[-1:], 1)
+    try:
+        value = float(t[:-1] if scale != 1 else t) * scale
+    except ValueError:
+        value = float("nan")
+    if not (math.isfinite(value) and value.is_integer() and value > 0):
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a positive whole number of env steps (examples: 20000, 2e4, 20k, 1M)")
+    return int(value)
+
+
 class _OneLineParser(argparse.ArgumentParser):
     """argparse, but a usage mistake is one line (and exit code 2), not a usage dump."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        root = self.prog.split()[0]  # every error line starts "md-bench: error:", a subcommand's too
+        self.exit(2, f"{root}: error: {message} (see {self.prog} --help)\n")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -115,7 +164,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--preset", help="tiny (CPU), small, dmc (DreamerV3's DMC configuration), paper (the "
                      "MD paper's table), dmc-proprio-cpu (docs/dmc_proprio_cpu.md); default: tiny, for a "
                      "sweep over DMC tasks each algo's own, over --suite dmc-proprio-cpu that suite's")
-    run.add_argument("--steps", type=int, help="budget in env steps (frames after action repeat)")
+    run.add_argument("--steps", type=_env_steps,
+                     help="budget in env steps (frames after action repeat): 20000, 2e4, 20k or 1M")
     run.add_argument("--seed", type=int, help="run seed (default 0)")
     run.add_argument("--device", help="auto, cpu, cuda or cuda:N (default auto)")
     run.add_argument("--obs", help="observation type: pixels, proprio (DMC), state (Three-Ring)")
@@ -125,7 +175,8 @@ def _parser() -> argparse.ArgumentParser:
         nargs="+",
         action="extend",
         metavar="KEY=VALUE",
-        help="config overrides, e.g. --set agent.horizon=10 run.train_ratio=256",
+        help="config overrides, e.g. --set agent.actor_critic.horizon=10 run.train_ratio=256 (--dry-run "
+        "prints every key)",
     )
     run.add_argument("--dry-run", action="store_true", help="print the resolved config and exit")
     run.add_argument("--restart", action="store_true",
@@ -166,6 +217,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (UserError, md_envs.UnknownEnvError) as error:
         print(f"md-bench: error: {error}", file=sys.stderr)
         return EXIT_USER_ERROR
+    except OSError as error:  # a path that cannot be written or read (read-only, a file, missing)
+        print(f"md-bench: error: {_os_error(error)}", file=sys.stderr)
+        return EXIT_USER_ERROR
+
+
+def _os_error(error: OSError) -> str:
+    """``PATH: Permission denied`` (the path first, as for damaged files), or the error's first line."""
+    reason = error.strerror or first_line(error)
+    if error.filename is None:
+        return reason
+    return f"{error.filename}: {reason}" + (f" ({error.filename2})" if error.filename2 else "")
+
 
 
 if __name__ == "__main__":

@@ -8,6 +8,7 @@ the value by the field's declared type; unknown keys and unparsable values raise
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from collections.abc import Iterable, Mapping
@@ -63,6 +64,8 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
             raise UserError(  # noqa: B904 - the parse error is the message
                 f"config key {key!r} takes a{'n integer' if tp is int else ' number'}, got {value!r}"
             )
+        if not math.isfinite(number):  # inf or nan would reach the loop (e.g. an int() of the ratio)
+            raise UserError(f"config key {key!r} takes a finite number, got {value!r}")
         return number
     if tp is str:
         return str(value)

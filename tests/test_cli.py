@@ -55,3 +55,18 @@ def test_dry_run_prints_the_resolved_config(capsys):
     out = capsys.readouterr().out
     assert '"steps": 5000' in out and '"train_ratio": 256.0' in out
     assert '"precision": "fp32"' in out  # auto, as run.json records it on a CPU run
+
+
+@pytest.mark.parametrize("text, steps", [("100k", 100000), ("1e5", 100000), ("0.1M", 100000), ("500", 500)])
+def test_steps_take_the_units_max_steps_takes(text, steps, capsys):
+    assert main(["run", "--dry-run", "--steps", text]) == 0
+    assert f'"steps": {steps},' in capsys.readouterr().out
+
+
+def test_the_set_example_in_run_help_is_a_real_key(capsys):
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    help_text = " ".join(capsys.readouterr().out.split())
+    example = help_text.split("e.g. --set ", 1)[1].split(" (")[0].split()
+    assert example and all("=" in item for item in example), example
+    assert main(["run", "--dry-run", "--set", *example]) == 0, example

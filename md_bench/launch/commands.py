@@ -27,6 +27,7 @@ from md_bench.launch.plan import (
     write_manifest,
 )
 from md_bench.launch.plugins import load_plugins
+from md_bench.paths import check_output_dir
 from md_bench.training.config import describe_protocol
 
 __all__ = ["add_sweep_arguments", "is_sweep", "plan_sweep", "register", "run_sweep"]
@@ -120,6 +121,7 @@ def plan_sweep(args: argparse.Namespace, overrides: list[str]) -> tuple[Path, li
     if getattr(args, "out", None):
         raise UserError("--out names one run's directory; a sweep puts its runs under --results DIR")
     load_plugins()
+    check_output_dir(args.results, "--results")  # a file there is refused, a dry run's included
     root = Path(args.results).absolute()
     tasks = _tasks(args)
     specs = expand(parse_list(args.algo), tasks, _seeds(args), _sweep_preset(args, tasks), list(overrides),
@@ -178,16 +180,44 @@ def _finish(specs: list[RunSpec], retry_failed: bool, interrupted: bool) -> int:
     return 0 if counts["done"] == len(final) else 1
 
 
-def _run_local(args: argparse.Namespace, planned: list[PlannedRun], overrides: list[str]) -> bool:
-    from md_bench.launch.child import thread_count
-    from md_bench.launch.local import make_slots, run_local, usable_cores, visible_gpus
+def _local_slots(args: argparse.Namespace, overrides: list[str],
+                 say: Any = print) -> tuple[list[Any], float, list[str]]:
+    """The local launcher's slots (a bad --jobs / --cpus-per-run / --gpus-per-run is a UserError)."""
+    from md_bench.launch.local import make_slots, usable_cores, visible_gpus
 
     gpus_per_run = args.gpus_per_run
     cpu_asked = any(o.replace(" ", "") == "run.device=cpu" for o in overrides)
     gpus = [] if cpu_asked and gpus_per_run is None else visible_gpus()
     if gpus_per_run is None:
         gpus_per_run = 1.0 if gpus else 0.0
-    slots = make_slots(gpus, gpus_per_run, args.jobs, usable_cores(), args.cpus_per_run)
+    return make_slots(gpus, gpus_per_run, args.jobs, usable_cores(), args.cpus_per_run, note=say), \
+        gpus_per_run, gpus
+
+
+def _preflight(args: argparse.Namespace, planned: list[PlannedRun], overrides: list[str]) -> None:
+    """What the launch needs from this machine, checked before the sweep's manifest is written."""
+    from md_bench.training.loop import resolve_device
+
+    if planned:
+        resolve_device(planned[0].spec.config().run.device)  # cuda asked for on a CPU machine
+    if args.launcher == "local":
+        _local_slots(args, overrides, say=lambda _line: None)
+    elif args.launcher == "slurm":
+        from md_bench.launch.slurm import check_slurm
+
+        check_slurm(args.submitit_cluster)
+        _slurm_options(args, Path(args.results).absolute())
+    else:
+        from md_bench.launch.optional import require
+
+        require("ray")
+
+
+def _run_local(args: argparse.Namespace, planned: list[PlannedRun], overrides: list[str]) -> bool:
+    from md_bench.launch.child import thread_count
+    from md_bench.launch.local import run_local
+
+    slots, gpus_per_run, gpus = _local_slots(args, overrides)
     where = f"on GPUs {','.join(gpus)} ({gpus_per_run:g} per run)" if gpus_per_run else "on CPU"
     threads = thread_count(slots[0].threads)  # the user's OMP_NUM_THREADS wins
     print(f"local: {len(slots)} runs at a time {where}, {threads} thread{'s' if threads > 1 else ''} each; "
@@ -248,6 +278,7 @@ def run_sweep(args: argparse.Namespace, overrides: list[str]) -> int:
         _print_plan(root, planned)
         return 0
     specs = [run.spec for run in planned]
+    _preflight(args, planned, overrides)  # nothing is written before these pass
     write_manifest(root, specs, shlex.join(["md-bench", *sys.argv[1:]]))
     print(f"sweep in {root}: {_summary(planned)}")
     _report_failed(planned)

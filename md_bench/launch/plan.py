@@ -15,15 +15,22 @@ from pathlib import Path
 from typing import Any
 
 import md_envs
-from md_bench.errors import UserError
+from md_bench.errors import DamagedFile, UserError
 from md_bench.launch.lock import Holder, holder
 from md_bench.training.config import ExperimentConfig, reference_preset, resolve_config
-from md_bench.training.run_dir import RunDir, atomic_write_text, check_same_config, default_run_dir
+from md_bench.training.run_dir import (
+    RunDir,
+    atomic_write_text,
+    check_same_config,
+    default_run_dir,
+    restart_remedy,
+)
 
 __all__ = [
     "MANIFEST_DIR",
     "PlannedRun",
     "RunSpec",
+    "checked_meta",
     "checkpoint_steps",
     "classify",
     "expand",
@@ -102,6 +109,11 @@ def parse_list(text: str | None) -> list[str]:
     return list(dict.fromkeys(items))
 
 
+#: The most seeds a count may ask for: more is a typo (and ``range(4294967297)`` as a list is a MemoryError).
+MAX_SEED_COUNT = 10_000
+SEED_LIMIT = 2**32  # run.seed is in 0..2**32-1 (numpy's seed range)
+
+
 def parse_seeds(text: str) -> list[int]:
     """``5`` means seeds 0..4 (a count); ``0,3,4`` (any comma) means exactly those seeds."""
     try:
@@ -111,12 +123,14 @@ def parse_seeds(text: str) -> list[int]:
             count = int(text)
             if count < 1:
                 raise ValueError(text)
+            if count > MAX_SEED_COUNT:
+                raise UserError(f"--seeds {text}: a count of at most {MAX_SEED_COUNT} seeds, or a comma list")
             seeds = list(range(count))
     except ValueError:
         raise UserError(f"--seeds takes a count (5 = seeds 0..4) or a comma list (0,3,4), "
                         f"got {text!r}") from None
-    if not seeds or any(seed < 0 for seed in seeds):
-        raise UserError(f"--seeds must name non-negative seeds, got {text!r}")
+    if not seeds or any(not 0 <= seed < SEED_LIMIT for seed in seeds):
+        raise UserError(f"--seeds must name seeds in 0..2**32-1, got {text!r}")
     return seeds
 
 
@@ -184,7 +198,7 @@ def classify(spec: RunSpec, retry_failed: bool = False) -> PlannedRun:
         return PlannedRun(spec, "running", checkpoint_steps(spec.out), holder=found)
     if not run.exists():
         return PlannedRun(spec, "new")
-    meta = run.read_meta()
+    meta = checked_meta(run)
     _check_same_config(spec, meta)
     status = meta.get("status")
     if status == "done":
@@ -194,6 +208,24 @@ def classify(spec: RunSpec, retry_failed: bool = False) -> PlannedRun:
         return PlannedRun(spec, "retry" if retry_failed else "failed", checkpoint_steps(spec.out),
                           error=meta.get("error"))
     return PlannedRun(spec, "resume", checkpoint_steps(spec.out))
+
+
+#: run.json fields a sweep reads, and the types they must have (anything else is a damaged file).
+_META_TYPES: dict[str, tuple[type, ...]] = {"config": (dict,), "env_steps": (int,), "budget": (int,),
+                                             "status": (str,), "checkpoint_env_steps": (int, type(None))}
+_TYPE_WORDS = {dict: "an object", int: "a whole number", str: "a string", type(None): "null"}
+
+
+def checked_meta(run: RunDir) -> dict[str, Any]:
+    """run.json of ``run`` with the fields a sweep reads type-checked (``DamagedFile`` naming the field)."""
+    meta = run.read_meta()
+    for key, types in _META_TYPES.items():
+        value = meta.get(key)
+        if key in meta and (not isinstance(value, types) or isinstance(value, bool)):
+            wanted = " or ".join(_TYPE_WORDS[t] for t in types)
+            raise DamagedFile(run.run_json, f"{key} is {json.dumps(value)[:40]}, not {wanted}",
+                              restart_remedy(run.path))
+    return meta
 
 
 def _manifest_name(specs: list[RunSpec]) -> str:
@@ -211,12 +243,32 @@ def write_manifest(root: Path, specs: list[RunSpec], command: str) -> Path:
     return path
 
 
+#: Fields of a manifest's run and their types.
+_MANIFEST_TYPES: dict[str, type] = {"algo": str, "task": str, "suite": str, "seed": int, "budget": int,
+                                    "dir": str}
+
+
 def read_manifests(root: Path) -> list[dict[str, Any]]:
-    """Every planned run recorded under ``<root>/.sweeps/`` (unreadable files are skipped)."""
+    """Every planned run recorded under ``<root>/.sweeps/``.
+
+    A file that is not JSON is skipped (a sweep writes it atomically, so it was not written by one); a run
+    entry with a missing or wrong-typed field (a seed that is not a whole number) is a ``DamagedFile``.
+    """
     runs: list[dict[str, Any]] = []
     for path in sorted((Path(root) / MANIFEST_DIR).glob("*.json")):
         try:
-            runs.extend(json.loads(path.read_text())["runs"])
-        except (OSError, ValueError, KeyError):
+            entries = json.loads(path.read_text())["runs"]
+        except (OSError, ValueError, KeyError, TypeError):
             continue
+        for entry in entries if isinstance(entries, list) else [None]:
+            bad = next((k for k, t in _MANIFEST_TYPES.items() if not isinstance(entry, dict)
+                        or not isinstance(entry.get(k), t) or isinstance(entry.get(k), bool)), None)
+            if bad is not None:
+                value = json.dumps(entry.get(bad) if isinstance(entry, dict) else entry)[:40]
+                raise DamagedFile(path, f"a run's {bad} is {value}; delete the file, the next sweep "
+                                  "rewrites it")
+            if not 0 <= entry["seed"] < SEED_LIMIT:
+                raise DamagedFile(path, f"a run's seed {entry['seed']} is not in 0..2**32-1; delete the "
+                                  "file, the next sweep rewrites it")
+            runs.append(entry)
     return runs

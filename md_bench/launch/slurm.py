@@ -11,6 +11,7 @@ until it ends).
 
 from __future__ import annotations
 
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -83,6 +84,17 @@ class SlurmRun:
             self._child.stop(self.grace_s)
         again = SlurmRun(self.grace_s, self.cpus, self.cpu_only, self.linger_s)
         return helpers.DelayedSubmission(again, spec)
+
+
+def check_slurm(cluster: str) -> None:
+    """Refuse before anything is written where the array could not be submitted (no submitit, no Slurm)."""
+    require("submitit")
+    if cluster not in ("slurm", "local"):
+        raise UserError(f"unknown submitit cluster {cluster!r}; allowed: slurm, local")
+    missing = [tool for tool in ("sbatch", "srun") if shutil.which(tool) is None]
+    if cluster == "slurm" and missing:
+        raise UserError(f"--launcher slurm: {' and '.join(missing)} not found on PATH, so this is not a "
+                        "Slurm login node; run there, or try the array here with --submitit-cluster local")
 
 
 def _executor(options: SlurmOptions) -> Any:

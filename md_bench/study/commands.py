@@ -25,7 +25,7 @@ def register(subparsers: Any) -> None:
         "over the levels into <out>/.",
     )
     p.add_argument("--budget", default="cpu", choices=tuple(BUDGETS),
-                   help="smoke (seconds, tests), cpu (state obs, ~20 min per run on one core), "
+                   help="smoke (seconds, tests), cpu (state obs, ~15 min per run on a shared core), "
                    "full (pixels, paper-like, GPUs); default cpu")
     p.add_argument("--algos", default=",".join(DEFAULT_ALGOS),
                    help=f"comma list of any registered algos, MD variants included (default "
@@ -66,6 +66,7 @@ def run_three_ring(args: argparse.Namespace) -> int:
     from md_bench.launch.commands import EXIT_INTERRUPTED
     from md_bench.launch.plan import parse_list, parse_seeds
     from md_bench.launch.status import collect_status, format_status
+    from md_bench.paths import check_output_dir
     from md_bench.study import sweep
     from md_bench.study.report import write_difficulty_summary, write_report
     from md_bench.study.three_ring import LEVELS, get_budget, parse_difficulty
@@ -80,6 +81,14 @@ def run_three_ring(args: argparse.Namespace) -> int:
         raise UserError(f"--boot must be at least 1, got {args.boot}")
     runs_root = args.runs or Path("results/three_ring") / budget.name / "runs"
     out = args.out or Path("results/three_ring") / budget.name
+    check_output_dir(runs_root, "--runs")
+    check_output_dir(out, "--out")
+    if args.device:  # cuda on a machine without one: refused before any run starts
+        from md_bench.training.loop import resolve_device
+
+        if not (args.device in ("auto", "cpu", "cuda") or args.device.startswith("cuda:")):
+            raise UserError(f"unknown --device {args.device!r}; allowed: auto, cpu, cuda, cuda:N")
+        resolve_device(args.device)
     extra = ([f"run.device={args.device}"] if args.device else []) + list(args.set or [])
     requests = {level: sweep.SweepRequest(budget, algos, seeds, runs_root, extra, args.jobs,
                                           gpus_per_run=args.gpus_per_run, cpus_per_run=args.cpus_per_run,

@@ -147,9 +147,9 @@ class ExperimentConfig:
 
             check_format("mp4")
         if self.run.wandb:
-            from md_bench.training.wandb_logger import require_wandb
+            from md_bench.training.wandb_logger import require_login
 
-            require_wandb()
+            require_login()
         _check_obs(self.env)
         if hasattr(self.agent, "validate"):
             self.agent.validate()

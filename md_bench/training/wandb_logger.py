@@ -9,15 +9,19 @@ step below its last (it warns). The local logs (truncated on resume) are the rec
 from __future__ import annotations
 
 import importlib
+import netrc
+import os
 import secrets
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlparse
 
 from md_bench.errors import UserError
 
-__all__ = ["ID_FILE", "WandbLogger", "require_wandb"]
+__all__ = ["ID_FILE", "WandbLogger", "require_login", "require_wandb"]
 
 ID_FILE = "wandb_id.txt"
+_NO_LOGIN_MODES = ("offline", "disabled", "dryrun")
 
 
 def require_wandb() -> Any:
@@ -27,6 +31,26 @@ def require_wandb() -> Any:
     except ImportError:
         raise UserError("W&B logging asked for (--wandb / run.wandb=true), but wandb is not installed; "
                         "pip install wandb, or drop --wandb") from None
+
+
+def require_login() -> None:
+    """Refuse ``--wandb`` before the run starts when W&B has no API key here (wandb.init would fail later).
+
+    Accepted: ``WANDB_API_KEY``, an ``api.wandb.ai`` (or ``WANDB_BASE_URL`` host) entry in the netrc file
+    that ``wandb login`` writes, or ``WANDB_MODE`` offline/disabled/dryrun, which need no login.
+    """
+    require_wandb()
+    if os.environ.get("WANDB_API_KEY") or os.environ.get("WANDB_MODE", "").lower() in _NO_LOGIN_MODES:
+        return
+    host = urlparse(os.environ.get("WANDB_BASE_URL") or "https://api.wandb.ai").hostname or "api.wandb.ai"
+    path = Path(os.environ.get("NETRC") or Path.home() / ".netrc")
+    try:
+        if netrc.netrc(str(path)).authenticators(host):
+            return
+    except (OSError, netrc.NetrcParseError):
+        pass
+    raise UserError(f"--wandb: no W&B login on this machine (no WANDB_API_KEY, no {host} entry in {path}); "
+                    "run wandb login, set WANDB_MODE=offline, or drop --wandb")
 
 
 def run_id(path: Path) -> str:

@@ -34,6 +34,7 @@ def fake_wandb(monkeypatch):
     module.init = lambda **kwargs: _FakeRun(calls, kwargs)
     module.Video = lambda path, fps: ("video", path, fps)
     monkeypatch.setitem(sys.modules, "wandb", module)
+    monkeypatch.setenv("WANDB_API_KEY", "fake")  # --wandb is refused up front without a login
     real_get = agents.get
     monkeypatch.setattr(agents, "get", lambda a: (ProbeAgent, ProbeConfig) if a == "probe" else real_get(a))
     return calls
@@ -70,6 +71,7 @@ def test_wandb_is_off_by_default_and_refused_in_one_line(tmp_path, fake_wandb, m
     monkeypatch.setitem(sys.modules, "wandb", None)  # import wandb now raises ImportError
     with pytest.raises(UserError, match="wandb is not installed; pip install wandb"):
         _cfg(200, "run.wandb=true")
+    capsys.readouterr()  # the training run's own lines (its start-up line) are not the error's
     assert main(["run", "--env", "three_ring", "--wandb", "--dry-run"]) == 2
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and "wandb is not installed" in err
