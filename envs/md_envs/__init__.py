@@ -17,7 +17,15 @@ import gymnasium  # noqa: E402
 
 from md_envs.catalog import three_ring_level_ids  # noqa: E402
 from md_envs.errors import MissingExtraError, UnknownEnvError  # noqa: E402
-from md_envs.suites import DMC20, SUITES, TaskSpec, all_tasks, find_task, suite_tasks  # noqa: E402
+from md_envs.suites import (  # noqa: E402
+    DMC20,
+    SUITES,
+    THREE_RING_EPISODE_LENGTH,
+    TaskSpec,
+    all_tasks,
+    find_task,
+    suite_tasks,
+)
 
 #: The md-envs distribution's version, its own (not md-bench's). A change to an env's dynamics also bumps
 #: that env's id (``-v0`` to ``-v1``), as Gymnasium does: docs/three_ring.md, "Version history".
@@ -50,7 +58,11 @@ def _register() -> None:
     ids.update(three_ring_level_ids())  # md_envs/ThreeRing-Easy-v0, ThreeRingState-Easy-v0, -Medium-v0
     for env_id, (entry_point, kwargs) in ids.items():
         if env_id not in gymnasium.registry:
-            gymnasium.register(id=env_id, entry_point=entry_point, kwargs=kwargs, disable_env_checker=True)
+            # Three-Ring's episodes are 500 steps (it truncates them itself); the spec says so, as Gymnasium
+            # specs do (a TimeLimit at the same step); another episode_length needs max_episode_steps too
+            steps = THREE_RING_EPISODE_LENGTH if entry_point == ring else None
+            gymnasium.register(id=env_id, entry_point=entry_point, kwargs=kwargs, disable_env_checker=True,
+                               max_episode_steps=steps)
 
 
 _register()
@@ -73,6 +85,8 @@ def make(name: str, obs_type: str | None = None, **kwargs) -> gymnasium.Env:
     obs_type = obs_type or spec.default_obs
     if obs_type not in spec.obs_types:
         raise UnknownEnvError(f"observation type for {spec.task}", obs_type, spec.obs_types)
+    if "episode_length" in kwargs and "max_episode_steps" not in kwargs:  # the spec's TimeLimit follows it
+        kwargs["max_episode_steps"] = kwargs["episode_length"]
     return gymnasium.make(spec.gym_id, obs_type=obs_type, **kwargs)
 
 

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Iterable
 
 import gymnasium as gym
+import numpy as np
 
 from md_envs.suites import THREE_RING_LEVELS, TaskSpec
 
-__all__ = ["describe_space", "describe_tasks", "three_ring_level_ids"]
+__all__ = ["describe_space", "describe_tasks", "gym_id_for", "three_ring_level_ids"]
 
 _THREE_RING = "md_envs.three_ring:ThreeRingEnv"
 
@@ -34,30 +36,61 @@ def describe_space(space: gym.Space) -> str:
     return str(space)
 
 
-def describe_tasks(specs: Iterable[TaskSpec]) -> str:
-    """One line per (task, observation type): id, repeat, observation and action spaces.
+def gym_id_for(spec: TaskSpec, obs_type: str) -> str:
+    """The registered id that gives ``spec`` with ``obs_type`` (``ThreeRingState-v0`` for state rows).
 
-    Envs are constructed to read their spaces, so this takes a few seconds for the DMC suite.
+    An id registered with the same entry point and keyword arguments plus ``obs_type`` is that id;
+    otherwise the task's own id, with the ``obs_type=`` argument it takes.
+    """
+    from md_envs.suites import find_task
+
+    if obs_type == find_task(spec.gym_id).default_obs:  # what the id gives without obs_type
+        return spec.gym_id
+    base = gym.spec(spec.gym_id)
+    wanted = {**base.kwargs, "obs_type": obs_type}
+    for env_id, other in gym.registry.items():
+        if other.entry_point == base.entry_point and other.kwargs == wanted:
+            return env_id
+    return f"{spec.gym_id} obs_type={obs_type}"
+
+
+def _spaces(spec: TaskSpec, obs_type: str, cache: dict[str, tuple[str, str]]) -> tuple[str, str]:
+    """Observation and action space of one row, constructing as few envs as possible.
+
+    A DMC task's pixel frames are ``make_dmc``'s ``size`` square (its default, as ``md_envs.make`` uses it),
+    and its action space is the proprio env's; so each DMC task builds one env, its cheap proprio one,
+    rather than a rendering one (seconds each).
     """
     import md_envs
 
+    if spec.suite in ("dmc20", "dmc-proprio-cpu"):
+        if spec.task not in cache:
+            env = md_envs.make(spec.task, obs_type="proprio")
+            cache[spec.task] = (describe_space(env.observation_space), describe_space(env.action_space))
+            env.close()
+        proprio, action = cache[spec.task]
+        if obs_type == "pixels":
+            from md_envs.dmc import make_dmc
+
+            size = inspect.signature(make_dmc).parameters["size"].default
+            return describe_space(gym.spaces.Box(0, 255, (size, size, 3), np.uint8)), action
+        return proprio, action
+    env = md_envs.make(spec.task, obs_type=obs_type)
+    spaces = describe_space(env.observation_space), describe_space(env.action_space)
+    env.close()
+    return spaces
+
+
+def describe_tasks(specs: Iterable[TaskSpec]) -> str:
+    """One line per (task, observation type): the id that gives it, repeat, observation and action spaces."""
     header = ("suite", "task", "gym id", "obs", "repeat", "observation space", "action space")
     rows = []
+    cache: dict[str, tuple[str, str]] = {}
     for spec in specs:
         for obs_type in spec.obs_types:
-            env = md_envs.make(spec.task, obs_type=obs_type)
-            rows.append(
-                (
-                    spec.suite,
-                    spec.task,
-                    spec.gym_id,
-                    obs_type,
-                    str(spec.action_repeat),
-                    describe_space(env.observation_space),
-                    describe_space(env.action_space),
-                )
-            )
-            env.close()
+            observation, action = _spaces(spec, obs_type, cache)
+            rows.append((spec.suite, spec.task, gym_id_for(spec, obs_type), obs_type, str(spec.action_repeat),
+                         observation, action))
     widths = [max(len(r[i]) for r in rows + [header]) for i in range(len(header))]
     lines = [
         "  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip()

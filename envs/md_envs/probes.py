@@ -19,14 +19,17 @@ __all__ = ["SignMatchEnv"]
 class SignMatchEnv(gym.Env):
     """Match the sign of the observation with the action (see the module docstring)."""
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["ansi"]}
     action_repeat = 1
 
-    def __init__(self, length: int = 20, obs_type: str = "state"):
-        if obs_type != "state":
-            from md_envs.errors import UnknownEnvError
+    def __init__(self, length: int = 20, obs_type: str = "state", render_mode: str | None = None):
+        from md_envs.errors import UnknownEnvError
 
+        if obs_type != "state":
             raise UnknownEnvError("observation type for sign_match", obs_type, ["state"])
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise UnknownEnvError("render_mode for sign_match", str(render_mode), ["ansi", "None"])
+        self.render_mode = render_mode  # Gymnasium's convention: every env takes render_mode
         self.length = length
         self.observation_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
@@ -49,3 +52,9 @@ class SignMatchEnv(gym.Env):
         self._t += 1
         self._sign = float(self.np_random.choice([-1.0, 1.0]))
         return self._obs(), reward, False, self._t >= self.length, {}
+
+    def render(self) -> str | None:
+        """``ansi``: the sign to match and the step, as text (the env has no image)."""
+        if self.render_mode != "ansi":
+            return None
+        return f"sign {self._sign:+.0f}, step {self._t}/{self.length}"

@@ -15,6 +15,7 @@ __all__ = [
     "DMC20",
     "DMC_PROPRIO_CPU",
     "SUITES",
+    "THREE_RING_EPISODE_LENGTH",
     "THREE_RING_LEVELS",
     "TaskSpec",
     "ThreeRingLevel",
@@ -24,6 +25,9 @@ __all__ = [
 ]
 
 NAMESPACE = "md_envs"
+
+#: Steps of a Three-Ring episode (ThreeRingEnv's default episode_length, and its specs' max_episode_steps).
+THREE_RING_EPISODE_LENGTH = 500
 
 #: The 20 DeepMind Control vision tasks of the paper's tables.
 DMC20: tuple[str, ...] = (

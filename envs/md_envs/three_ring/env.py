@@ -10,6 +10,7 @@ import numpy as np
 from gymnasium import spaces
 
 from md_envs.errors import UnknownEnvError
+from md_envs.suites import THREE_RING_EPISODE_LENGTH
 from md_envs.three_ring.expert import expert_action
 from md_envs.three_ring.geometry import GATEWAY_WIDTH, RingGeometry
 from md_envs.three_ring.physics import ATTRACTOR_STIFFNESS, DT, RingDynamics
@@ -34,7 +35,7 @@ SPARSE_RING_REWARDS = (0.0, 0.0, 1.0)
 #: of action plus 1.2 N of pull, drag bounds the speed by 4.6 N x 0.05 s / (1 - exp(-0.5)) = 0.59 m/s.
 VELOCITY_SCALE = 0.6
 #: Steps per episode unless told otherwise (25 s of simulated time).
-DEFAULT_EPISODE_LENGTH = 500
+DEFAULT_EPISODE_LENGTH = THREE_RING_EPISODE_LENGTH  # md_envs.suites: the specs say it too
 #: Side [px] of the pixel observation and of ``render()`` frames.
 OBS_SIZE, RENDER_SIZE = 64, 256
 OBS_TYPES = ("pixels", "state")
