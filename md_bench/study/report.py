@@ -475,6 +475,7 @@ def write_difficulty_summary(budget: StudyBudget, reports: Sequence[Report], out
     atomic_write_text(paths["summary.csv"], frame.to_csv(index=False))
     atomic_write_text(paths["summary.md"], _difficulty_markdown(budget, frame, reports, command))
     steps = int(frame["budget"].max())
-    _save_png(plot_hitting_vs_difficulty(frame, [r.level for r in reports], steps),
+    seeds = pd.concat([r.hits.assign(difficulty=r.level) for r in reports], ignore_index=True)
+    _save_png(plot_hitting_vs_difficulty(frame, [r.level for r in reports], steps, hits=seeds),
               paths["hitting_vs_difficulty.png"])
     return tuple(paths.values())
