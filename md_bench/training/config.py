@@ -70,7 +70,7 @@ class RunConfig:
     starts_every: int = 0  # updates between snapshots of decoded imagination starts (starts/*.npz); 0 = off
     starts_sample: int = 256  # imagination starts per snapshot
     tensorboard: bool = True
-    progress: bool = True  # progress bar on stderr
+    progress: bool = True  # a bar on a terminal (stderr); off one, a line every 5% or minute either way
     video_every: int = 0  # evaluations between videos of the first evaluation episode (videos/); 0 = off
     video_format: str = "gif"  # gif (Pillow) | mp4 (needs imageio-ffmpeg)
     openloop_every: int = 0  # evaluations between world-model open-loop videos (pixel envs); 0 = off
