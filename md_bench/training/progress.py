@@ -40,8 +40,10 @@ class Progress:
                  clock: Callable[[], float] = time.monotonic):
         self._stream = stream or sys.stderr
         self._lines = not self._stream.isatty()  # off a terminal: lines whatever ``bar`` says
+        # tqdm's own ETA counts the prefill's fast steps; the postfix carries the ETA of ``eta`` instead
         self._bar = tqdm(total=total, initial=initial, unit="step", dynamic_ncols=True,
-                         disable=self._lines or not bar, smoothing=0.05, file=self._stream)
+                         disable=self._lines or not bar, smoothing=0.05, file=self._stream,
+                         bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}, {rate_fmt}{postfix}]")
         self.total, self._last = total, initial
         self.every_steps = every_steps or max(1000, total // 20)
         self.every_s, self._clock = every_s, clock
