@@ -15,9 +15,12 @@ of hitting times says nothing about the mechanism. This module measures it for o
   world model imagines ``PUSH_STEPS`` steps of a full outward push (no observations), and the decoded
   position's ring at the end is compared with the true physics from the same position and velocity.
 
-It passes when, on replay posteriors, ring 2's mean exceeds ring 1's for the reward head and for V with
-the interval of the difference above 0, and at least ``PUSH_PASS`` of the pushes the true physics carries
-into ring 2 also land in ring 2 in the model. Replay without ring-2 rows fails it: the model cannot know.
+It passes when ring 2's mean exceeds ring 1's for the reward head and for V with the interval of the
+difference above 0, both on replay posteriors (with ring-2 rows from at least ``MIN_EPISODES`` episodes:
+one visit's rows give a zero-width interval) and on the expert's states (the heads generalise over the
+ring, not only over the states they saw), at least ``PUSH_PASS`` of the pushes the true physics carries
+into ring 2 also land in ring 2 in the model, and at most ``WALL_PASS`` of the pushes a closed wall stops
+go through it in the model. Replay without ring-2 rows fails it: the model cannot know.
 Torch is imported lazily; everything else is numpy.
 """
 
@@ -51,6 +54,8 @@ __all__ = [
 PUSH_STEPS = 15
 #: Share of the physically successful pushes the model must also carry into ring 2 ("most cases").
 PUSH_PASS = 0.5
+#: A ring's replay interval needs rows from this many episodes (one visit's rows give a zero-width one).
+MIN_EPISODES = 2
 #: At most this many pushes of each kind (gateway, wall), evenly spaced over the replay's candidates.
 MAX_PUSHES = 200
 #: Largest share of the wall pushes (outward where wall 1 is closed) the model may carry into ring 2.
@@ -297,16 +302,18 @@ def check_run(run_dir: Path, checkpoint: Path | None = None, boot: int = 2000) -
                     result.wall_model = int(((true == 1) & (model >= 2)).sum())
     finally:
         env.close()
-    replay_r, replay_v = result.reward["replay"], result.value["replay"]
-    result.checks = {
-        "replay holds ring-2 rows": replay_r.rows[1] > 0,
-        "reward head: ring 2 > ring 1 (replay, CI above 0)": _above_zero(replay_r.diff21),
-        "critic V: ring 2 > ring 1 (replay, CI above 0)": _above_zero(replay_v.diff21),
+    result.checks = {"replay holds ring-2 rows": result.reward["replay"].rows[1] > 0}
+    for head, table in (("reward head", result.reward), ("critic V", result.value)):
+        replay, expert = table["replay"], table["expert"]
+        name = f"{head}: ring 2 > ring 1 on replay (>= {MIN_EPISODES} ring-2 episodes, CI above 0)"
+        result.checks[name] = replay.episodes[1] >= MIN_EPISODES and _above_zero(replay.diff21)
+        result.checks[f"{head}: ring 2 > ring 1 on expert episodes (CI above 0)"] = _above_zero(expert.diff21)
+    result.checks.update({
         f"open-loop push at gateway 1->2 lands in ring 2 in >= {PUSH_PASS:.0%} of true crossings":
             result.push_true > 0 and result.push_model >= PUSH_PASS * result.push_true,
         f"open-loop push at a closed wall stays in ring 1 in >= {1 - WALL_PASS:.0%} of true stops":
             result.wall_true > 0 and result.wall_model <= WALL_PASS * result.wall_true,
-    }
+    })
     return result
 
 
@@ -362,3 +369,35 @@ def as_dict(result: Precondition) -> dict[str, Any]:
     data = asdict(result)
     data["passed"] = result.passed
     return data
+
+
+def _cell(means: RingMeans, k: int) -> str:
+    if not math.isfinite(means.mean[k]):
+        return "- (no rows)"
+    return f"{means.mean[k]:.3f} [{means.lo[k]:.3f}, {means.hi[k]:.3f}] ({means.rows[k]} rows)"
+
+
+def _diff_cell(diff: tuple[float, float, float]) -> str:
+    return "-" if not math.isfinite(diff[0]) else f"{diff[0]:+.3f} [{diff[1]:+.3f}, {diff[2]:+.3f}]"
+
+
+def format_precondition(result: Precondition) -> str:
+    """A markdown block: the ring means, the pushes and each check with its verdict."""
+    lines = [f"### {result.run}: {result.algo} on {result.task} at env step {result.env_step} "
+             f"({result.updates} updates, {result.replay_rows} replay rows)", "",
+             "| head | states | ring 1 | ring 2 | ring 3 | ring 2 - ring 1 | ring 3 - ring 2 |",
+             "|---|---|---|---|---|---|---|"]
+    for head, table in (("reward head", result.reward), ("critic V", result.value)):
+        for source, means in table.items():
+            lines.append(f"| {head} | {source} | " + " | ".join(_cell(means, k) for k in range(3))
+                         + f" | {_diff_cell(means.diff21)} | {_diff_cell(means.diff32)} |")
+    lines += ["", f"Open-loop pushes ({PUSH_STEPS} imagined steps of a full outward push): at gateway "
+              f"1->2, {result.push_model} of the {result.push_true} the physics carries into ring 2 also "
+              f"land there in the model ({result.push_starts} starts; {result.push_model_any} land in ring 2 "
+              f"in the model in all); at closed walls, the model carries {result.wall_model} of the "
+              f"{result.wall_true} the wall stops into ring 2 ({result.wall_starts} starts).", ""]
+    lines += [f"- [{'x' if ok else ' '}] {name}" for name, ok in result.checks.items()]
+    lines += ["", f"**{'PASS' if result.passed else 'FAIL'}**: "
+              + ("the world model and critic know the structure MD's generator needs."
+                 if result.passed else "the premise does not hold at this checkpoint."), ""]
+    return "\n".join(lines)

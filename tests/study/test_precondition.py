@@ -124,7 +124,8 @@ def test_an_untrained_agent_fails(tmp_path, monkeypatch):
     result = precondition.check_run(tmp_path, boot=200)
     assert not result.passed
     assert result.checks["replay holds ring-2 rows"]
-    assert not result.checks["reward head: ring 2 > ring 1 (replay, CI above 0)"]  # a zero-initialised head
+    failed = [name for name, ok in result.checks.items() if not ok]
+    assert any(name.startswith("reward head: ring 2 > ring 1") for name in failed)  # a zero-initialised head
 
 
 def test_replay_without_ring_two_fails_on_that_line(tmp_path, monkeypatch):
