@@ -51,3 +51,39 @@ def test_aggregate_panels_leave_room_around_every_point_estimate():
         for p in points.values():
             assert lo < p[j] < hi
     assert [t.get_text() for t in fig.axes[0].get_yticklabels()] == ["Dreamer V3", "MD"]
+
+
+def test_figure_size_columns_and_per_task_y_range(make_tidy):
+    steps = [0, 10_000, 20_000]
+    tasks = ("walker_walk", "hopper_hop", "cheetah_run")
+    curves = make_tidy({("dreamerv3", t, 0): (steps, [0, 5, 10]) for t in tasks})
+    ylim = ["auto", ("walker_walk", 0.0, 20.0)]
+    fig = plot_learning_curves(curves, reps=5, width=3.25, columns=2, ylim=ylim)
+    assert fig.get_figwidth() == 3.25
+    visible = [ax for ax in fig.axes if ax.get_visible()]
+    assert len(fig.axes) == 4 and len(visible) == 3  # 2 columns x 2 rows, one panel left empty
+    by_title = {ax.get_title(): ax for ax in visible}
+    assert by_title["Walker Walk"].get_ylim() == (0.0, 20.0)  # TASK=LO:HI
+    assert by_title["Hopper Hop"].get_ylim()[1] < 100  # auto: fitted to returns of at most 10, not 0-1000
+    shifted = plot_learning_curves(curves, reps=5, shift={"dreamerv3": 5_000.0})
+    assert shifted.axes[0].get_lines()[0].get_xdata()[0] == -5_000.0  # a binned point drawn at its centre
+
+
+def test_figure_options_refuse_bad_values_with_one_line(capsys):
+    import argparse
+
+    import pytest
+
+    from md_bench.analysis.commands import register
+
+    parser = argparse.ArgumentParser(prog="md-bench")
+    register(parser.add_subparsers(required=True))
+    bad_values = (["--figsize", "wide"], ["--figsize", "0,1"], ["--columns", "0"], ["--ylim", "a=5:1"])
+    for bad in bad_values:
+        with pytest.raises(SystemExit) as exit_info:
+            parser.parse_args(["plots", "x.csv", *bad])
+        assert exit_info.value.code == 2
+        err = capsys.readouterr().err
+        assert "Traceback" not in err and err.strip().splitlines()[-1].startswith("md-bench plots: error:")
+    args = parser.parse_args(["plots", "x.csv", "--figsize", "column", "--ylim", "auto", "--ylim", "a=0:1"])
+    assert args.figsize == (3.25, None) and args.ylim == ["auto", ("a", 0.0, 1.0)]

@@ -27,7 +27,8 @@ def _commands() -> list[list[str]]:
 
 
 def _tables(root: Path, out: str) -> dict[Path, bytes]:
-    return {p.relative_to(root): p.read_bytes() for p in (root / out).rglob("*") if p.suffix in (".md", ".csv")}
+    files = (root / out).rglob("*")
+    return {p.relative_to(root): p.read_bytes() for p in files if p.suffix in (".md", ".csv")}
 
 
 @pytest.mark.skipif(not _commands(), reason=f"no {SCRIPT} in HEAD")
