@@ -14,7 +14,9 @@ generator in the way, on the same backbone and seeds as DreamerV3:
   without targeting the gateways.
 
 Both read the true position off the state observation (``obs[..., :2]`` is (x, y) / the field's half
-size), so they need ``--obs state``; they are study instruments, not agents for other envs.
+size), so they need ``--obs state``, and the ring geometry of the level off the env itself (``bind_env``,
+which the training loop calls once: the levels differ, e.g. easy and medium align both gateways at 22.5
+deg); they are study instruments, not agents for other envs.
 """
 
 from __future__ import annotations
@@ -46,20 +48,16 @@ class OracleConfig:
     window_fraction: float = 0.25  # gateway: share of each batch's replay windows around gateway rows
     radius: float = 0.12  # [m] a row is "at a gateway" within this of a gateway centre (half a ring width)
     bin_size: float = 0.12  # [m] coverage: side of the square position bins
-    field_half_size: float = 1.0  # [m] state obs (x, y) are positions / this (Three-Ring's field)
-    wall_radii: tuple[float, ...] = (0.22, 0.46, 0.70, 0.94)  # [m] Three-Ring's walls (every level)
-    gateway_angles_deg: tuple[float, ...] = (22.5, 202.5)  # openings of walls 1 and 2 (every level)
 
 
-def gateway_rows(positions: np.ndarray | torch.Tensor, cfg: OracleConfig) -> Any:
-    """True where positions ``[..., 2]`` [m] lie within ``cfg.radius`` of a gateway centre."""
-    centres = [(cfg.wall_radii[g + 1] * math.cos(math.radians(a)), cfg.wall_radii[g + 1] * math.sin(
-        math.radians(a))) for g, a in enumerate(cfg.gateway_angles_deg)]
+def gateway_rows(positions: np.ndarray | torch.Tensor, geometry: Any, radius: float) -> Any:
+    """True where positions ``[..., 2]`` [m] lie within ``radius`` of a gateway centre (on its wall)."""
     lib = torch if isinstance(positions, torch.Tensor) else np
     near = None
-    for cx, cy in centres:
-        d = lib.hypot(positions[..., 0] - cx, positions[..., 1] - cy) <= cfg.radius
-        near = d if near is None else near | d
+    for g, angle in enumerate(geometry.gateway_angles):
+        wall = geometry.wall_radii[g + 1]
+        d = lib.hypot(positions[..., 0] - wall * math.cos(angle), positions[..., 1] - wall * math.sin(angle))
+        near = (d <= radius) if near is None else near | (d <= radius)
     return near
 
 
@@ -77,8 +75,8 @@ class DreamerV3StartsConfig(DreamerV3Config):
             raise UserError(f"agent.oracle.mode must be one of {', '.join(MODES)}, got {o.mode!r}")
         if not (0.0 <= o.fraction <= 1.0 and 0.0 <= o.window_fraction <= 1.0):
             raise UserError("agent.oracle.fraction and agent.oracle.window_fraction must lie in [0, 1]")
-        if not (o.radius > 0 and o.bin_size > 0 and o.field_half_size > 0):
-            raise UserError("agent.oracle.radius, bin_size and field_half_size must be > 0")
+        if not (o.radius > 0 and o.bin_size > 0):
+            raise UserError("agent.oracle.radius and agent.oracle.bin_size must be > 0")
 
 
 @dataclass
@@ -100,14 +98,29 @@ class DreamerV3Starts(DreamerV3):
         super().__init__(cfg, obs_space, act_space, device)
         self.oracle = cfg.oracle
         self.start_rng = torch.Generator().manual_seed(0)  # its state travels in the checkpoint
+        self.geometry: Any = None  # the level's RingGeometry, from bind_env
+        self.half = 1.0  # the field's half size [m]: state obs (x, y) are positions / this
+
+    def bind_env(self, env: Any) -> None:
+        """Take the ring geometry of the env it trains on (the training loop calls this once)."""
+        geometry = getattr(getattr(env, "unwrapped", env), "geometry", None)
+        if geometry is None or not hasattr(geometry, "gateway_angles"):
+            raise UserError("the oracle-start arms need a Three-Ring env (its ring geometry says where the "
+                            f"gateways are); got {type(getattr(env, 'unwrapped', env)).__name__}")
+        self.geometry, self.half = geometry, float(geometry.field_half_size)
+
+    def _geometry(self) -> Any:
+        if self.geometry is None:
+            raise RuntimeError("bind_env(env) must be called before the oracle arms sample starts")
+        return self.geometry
 
     @property
     def replay_favour(self) -> tuple[Any, float] | None:
         """(row predicate, share of windows) for the replay's favoured sampling; None for coverage."""
-        o = self.oracle
+        o, geometry, half = self.oracle, self._geometry(), self.half
         if o.mode != "gateway" or o.window_fraction == 0:
             return None
-        return (lambda obs: gateway_rows(np.asarray(obs, np.float64)[..., :2] * o.field_half_size, o),
+        return (lambda obs: gateway_rows(np.asarray(obs, np.float64)[..., :2] * half, geometry, o.radius),
                 o.window_fraction)
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -115,7 +128,7 @@ class DreamerV3Starts(DreamerV3):
         out, metrics = self.world_model_step(batch)
         start = out.post.detach().map(lambda x: x.flatten(0, 1))
         start_cont = 1.0 - batch["is_terminal"].float().flatten()
-        positions = batch["obs"][..., :2].flatten(0, 1).float().cpu() * self.oracle.field_half_size
+        positions = batch["obs"][..., :2].flatten(0, 1).float().cpu() * self.half
         pick, slots = self._oracle_rows(positions)
         generated = torch.zeros_like(start_cont, dtype=torch.bool)
         if pick.numel():
@@ -125,7 +138,8 @@ class DreamerV3Starts(DreamerV3):
             generated[slots] = True
         _, ac_metrics = self.policy_step(start, start_cont, generated)
         metrics.update(ac_metrics)
-        metrics["oracle/rows_at_gateway"] = gateway_rows(positions, self.oracle).float().mean()
+        metrics["oracle/rows_at_gateway"] = gateway_rows(positions, self._geometry(),
+                                                         self.oracle.radius).float().mean()
         metrics["oracle/starts_replaced"] = generated.float().mean().cpu()
         self.updates += 1
         return metrics
@@ -138,7 +152,7 @@ class DreamerV3Starts(DreamerV3):
         if k == 0:
             return empty, empty
         if self.oracle.mode == "gateway":
-            weights = gateway_rows(positions, self.oracle).double()
+            weights = gateway_rows(positions, self._geometry(), self.oracle.radius).double()
         else:
             cell = torch.floor(positions / self.oracle.bin_size).long()
             _, bins, counts = torch.unique(cell, dim=0, return_inverse=True, return_counts=True)

@@ -46,6 +46,8 @@ def load_run_agent(run_dir: Path, checkpoint: Path | None = None) -> LoadedRun |
     env = md_envs.make(cfg.env.task, obs_type=cfg.env.obs or None)
     agent_cls, _ = agents.get(cfg.algo)
     agent = agent_cls(cfg.agent, env.observation_space, env.action_space, "cpu")
+    if hasattr(agent, "bind_env"):
+        agent.bind_env(env)
     agent.load_state_dict(ckpt["agent"])
     agent.eval()
     return LoadedRun(agent, cfg, env, ckpt["state"])

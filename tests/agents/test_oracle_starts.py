@@ -8,9 +8,11 @@ import numpy as np
 import pytest
 import torch
 
+import md_envs
 from md_bench import agents
-from md_bench.agents.oracle_starts import DreamerV3StartsConfig, OracleConfig, gateway_rows
+from md_bench.agents.oracle_starts import DreamerV3StartsConfig, gateway_rows
 from md_bench.errors import UserError
+from md_envs.three_ring.geometry import RingGeometry
 
 OBS = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
 ACT = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
@@ -21,7 +23,7 @@ def _polar(r, deg):
 
 
 def test_gateway_rows_by_hand():
-    cfg = OracleConfig()
+    geometry = RingGeometry(gateway_angles=(math.radians(22.5), math.radians(202.5)))  # the hard level's
     points = np.array([
         _polar(0.46, 22.5),   # gateway 1->2 centre, on wall 1
         _polar(0.55, 22.5),   # just past it into ring 2 (0.09 m)
@@ -31,9 +33,19 @@ def test_gateway_rows_by_hand():
         _polar(0.46, 202.5),  # wall 1 on the far side: closed there
         _polar(0.46, 40.0),   # 0.14 m round wall 1 from gateway 1's centre
     ])
-    assert gateway_rows(points, cfg).tolist() == [True, True, True, False, True, False, False]
-    assert gateway_rows(torch.as_tensor(points), cfg).tolist() == [True, True, True, False, True, False,
-                                                                    False]
+    assert gateway_rows(points, geometry, 0.12).tolist() == [True, True, True, False, True, False, False]
+    assert gateway_rows(torch.as_tensor(points), geometry, 0.12).tolist() == [True, True, True, False, True,
+                                                                               False, False]
+
+
+def test_the_geometry_comes_from_the_level():
+    agent = _agent()
+    agent.bind_env(md_envs.make("three_ring_medium", obs_type="state"))  # both gateways at 22.5 deg
+    flag, _ = agent.replay_favour
+    obs = np.array([[*_polar(0.70, 22.5), 0, 0], [*_polar(0.70, 202.5), 0, 0]])  # on wall 2
+    assert flag(obs).tolist() == [True, False]
+    with pytest.raises(UserError, match="Three-Ring"):
+        agent.bind_env(gym.make("CartPole-v1"))
 
 
 def _agent(algo="dreamerv3_oracle", **oracle):
@@ -41,7 +53,9 @@ def _agent(algo="dreamerv3_oracle", **oracle):
     cfg = cfg_cls.preset("tiny")
     for key, value in oracle.items():
         setattr(cfg.oracle, key, value)
-    return agent_cls(cfg, OBS, ACT, "cpu")
+    agent = agent_cls(cfg, OBS, ACT, "cpu")
+    agent.bind_env(md_envs.make("three_ring", obs_type="state"))  # gateways at 22.5 and 202.5 deg
+    return agent
 
 
 def test_gateway_picks_only_gateway_rows_into_distinct_slots():
