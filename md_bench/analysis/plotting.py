@@ -30,7 +30,7 @@ from md_bench.analysis.align import Aligned, align_task, steps_text  # noqa: E40
 from md_bench.analysis.labels import NAMES, Names, is_dmc, order_methods, order_tasks, task_label  # noqa: E402
 from md_bench.analysis.outputs import write_atomic  # noqa: E402
 from md_bench.analysis.palette import GUIDE, method_colours, method_dash  # noqa: E402
-from md_bench.analysis.stats import first_hit, resampled_means  # noqa: E402
+from md_bench.analysis.stats import SMALL_N, first_hit, resampled_means  # noqa: E402
 
 __all__ = [
     "BANDS",
@@ -180,8 +180,10 @@ def plot_learning_curves(
         if threshold_label in legend:
             labels.append(threshold_label)
         handles = [legend[label] for label in labels]
+        fewest = int(curves.groupby(["algo", "task"])["seed"].nunique().min())
         what = (
-            "95% percentile bootstrap of the seed mean (few seeds: the seeds' spread)"
+            "95% percentile bootstrap of the seed mean"
+            + (f" (under {SMALL_N} seeds: the seeds' spread, not a 95% interval)" if fewest < SMALL_N else "")
             if band == "ci"
             else "mean +- std over seeds"
         )

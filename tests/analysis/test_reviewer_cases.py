@@ -303,3 +303,30 @@ def test_colours_are_stable_across_two_commands(tmp_path, monkeypatch, capsys):
     assert not any(".csv" in label for labels in seen for label in labels)  # display names, not file names
     many = method_colours([f"method_{i}" for i in range(9)])
     assert len(set(many.values())) == 9 and not {DREAMERV3, MD} & set(many.values())
+
+
+def test_one_return_has_one_interval_in_every_table(make_tidy):
+    """Issue: the same published return got two different intervals in return_at_30k and at_hits_90."""
+    from md_bench.analysis.tables import return_at_hits_tables, return_at_tables
+
+    steps = [10e3, 20e3, 30e3, 40e3]
+    rows = {("pub", "walker_walk", s): (steps, [10 * s + x / 1e3 for x in steps]) for s in range(5)}
+    rows.update({("md_h15", "walker_walk", s): (steps, [x / 1e3 * 3 for x in steps]) for s in range(3)})
+    curves = make_tidy(rows)
+    spec = ThresholdSpec(reference="md_h15", reps=300)
+    thresholds, _ = threshold_tables(curves, spec, (90,))
+    (at_hits,) = return_at_hits_tables(curves, thresholds, "pub", spec)
+    step = at_hits.cell("walker_walk", "md_h15").note  # "at 40k"
+    (at,) = return_at_tables(curves, (float(step.split()[1][:-1]) * 1e3,), spec)
+    assert at.cell("walker_walk", "pub").ci == at_hits.cell("walker_walk", "md_h15").ci
+    assert at.cell("walker_walk", "pub").ci is not None
+
+
+def test_improvement_bars_stay_within_0_and_1():
+    from md_bench.analysis.plotting import plot_improvement
+
+    fig = plot_improvement({"md,dreamerv3": np.array([0.98])}, {"md,dreamerv3": np.array([[0.9], [1.0]])})
+    ax = fig.axes[0]
+    assert ax.get_xlim() == (0.0, 1.0)
+    assert all(p.get_x() >= 0 and p.get_x() + p.get_width() <= 1.0 for p in ax.patches if p.get_width())
+    assert ax.get_xlabel().startswith("P(X > Y)")
