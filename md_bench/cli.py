@@ -37,7 +37,15 @@ def _cmd_envs(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from md_bench.startup_signals import StartupSignals
+
+    with StartupSignals():  # a SIGTERM or Ctrl-C while torch loads is held for the run, not fatal
+        return _start_run(args)
+
+
+def _start_run(args: argparse.Namespace) -> int:
     from md_bench.launch import commands as launch
+    from md_bench.launch.interrupts import interrupted_exit
     from md_bench.launch.lock import RunLock
     from md_bench.launch.plugins import load_plugins
     from md_bench.training import RunFailed, default_run_dir, train
@@ -71,9 +79,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     except RunFailed as error:
         print(f"md-bench: run failed: {error}", file=sys.stderr)
         return EXIT_FAILED
-    except KeyboardInterrupt:  # a second Ctrl-C: the last periodic checkpoint is whole (atomic renames)
-        print(f"md-bench: interrupted; {out} resumes from its last checkpoint when rerun", file=sys.stderr)
-        return EXIT_STOPPED
+    except KeyboardInterrupt as error:  # a second Ctrl-C: the last periodic checkpoint is whole (renames)
+        return interrupted_exit(out, error)
     last = "-" if result.last_eval is None else f"{result.last_eval:.1f}"
     note = f" ({result.message})" if result.message else ""
     word = "stopped" if result.status == "running" else result.status
@@ -208,6 +215,10 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
+    if argv is None:  # the console script: a stop signal while `md-bench run` starts is held (docs/runs.md)
+        from md_bench.startup_signals import hold_while_starting
+
+        hold_while_starting(sys.argv[1:])
     import md_envs
 
     parser = _parser()

@@ -67,26 +67,6 @@ def _percents(text: str) -> tuple[float, ...]:
     return values
 
 
-def _common(p: argparse.ArgumentParser, default_out: str, no_reps: str) -> None:
-    from_curves = p.add_argument_group("curves (results directory, CSV or scores file)")
-    p.add_argument(
-        "--out", type=Path, default=Path(default_out), help=f"output directory (default {default_out})"
-    )
-    p.add_argument(
-        "--label",
-        type=_label,
-        action="append",
-        metavar="[N:]OLD=NEW",
-        help="show method OLD as NEW (repeatable); N:OLD=NEW renames OLD of the N-th SOURCE only, which "
-        "is how two methods of one name (your dreamerv3, the published one) go side by side",
-    )
-    p.add_argument(
-        "--reps",
-        type=int,
-        default=2000,
-        help=f"bootstrap resamples of every interval: tables' hitting steps, speedups and returns; plots' "
-        f"bands, aggregates, profiles and probability of improvement (default 2000{no_reps})",
-    )
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -132,6 +112,26 @@ def _ylim(text: str) -> tuple[str, float, float] | str:
     return task.strip(), low, high
 
 
+def _common(p: argparse.ArgumentParser, default_out: str, no_reps: str) -> None:
+    from_curves = p.add_argument_group("curves (results directory, CSV or scores file)")
+    p.add_argument(
+        "--out", type=Path, default=Path(default_out), help=f"output directory (default {default_out})"
+    )
+    p.add_argument(
+        "--label",
+        type=_label,
+        action="append",
+        metavar="[N:]OLD=NEW",
+        help="show method OLD as NEW (repeatable); N:OLD=NEW renames OLD of the N-th SOURCE only, which "
+        "is how two methods of one name (your dreamerv3, the published one) go side by side",
+    )
+    p.add_argument(
+        "--reps",
+        type=int,
+        default=2000,
+        help=f"bootstrap resamples of every interval: tables' hitting steps, speedups and returns; plots' "
+        f"bands, aggregates, profiles and probability of improvement (default 2000{no_reps})",
+    )
     p.add_argument("--seed", type=int, default=0, help="random state of every bootstrap (default 0)")
     from_curves.add_argument(
         "--include-partial",

@@ -21,10 +21,10 @@ __all__ = [
     "CURVES",
     "CURVE_FILES",
     "Run",
-    "describe_curve",
-    "find_run_dirs",
     "code_text",
     "describe_code",
+    "describe_curve",
+    "find_run_dirs",
     "load_results_tree",
     "read_run",
     "read_run_curve",
@@ -56,10 +56,10 @@ class Run:
     env_steps: float
     budget: float
     curves: tuple[tuple[str, str, str], ...] = ()  # run.json `curves`: (file, curve kind, policy)
-
-    @property
     code: str = ""  # run.json `code` as text (`commit abc1234 (dirty)`, `version 0.1`); "" = unrecorded
     resumes: tuple[tuple[int, str], ...] = ()  # run.json `resumes`: (env step, code text) of each resume
+
+    @property
     def partial(self) -> bool:
         """A run that did not finish (still running, or failed)."""
         return self.status != "done"
@@ -104,16 +104,14 @@ def read_run(path: Path) -> Run:
             for name, info in recorded.items()
             if isinstance(info, dict)
         )
+    resumes = meta.get("resumes")
     return Run(
         path=Path(path),
-    resumes = meta.get("resumes")
         algo=str(meta["algo"]),
         task=canonical_task(str(meta["task"])),
         seed=str(meta["seed"]),
         status=meta["status"],
         curves=curves,
-        **numbers,
-    )
         code=code_text(meta.get("code")),
         resumes=tuple(
             (int(r.get("env_step", 0)) if isinstance(r.get("env_step"), int | float) else -1,
@@ -121,10 +119,10 @@ def read_run(path: Path) -> Run:
             for r in (resumes if isinstance(resumes, list) else [])
             if isinstance(r, dict)
         ),
+        **numbers,
+    )
 
 
-def describe_curve(runs: list[Run], curve: str) -> str:
-    """Which curve of the runs a number comes from: the file, and the episodes and policy behind it.
 def code_text(code: object) -> str:
     """run.json `code` (`{commit, dirty, version}`) as text; "" where unrecorded (older runs lack it)."""
     if not isinstance(code, dict):
@@ -154,6 +152,8 @@ def describe_code(runs: list[Run], root: Path) -> str:
     return text + ("; resumed: " + "; ".join(resumed) if resumed else "; no resume recorded")
 
 
+def describe_curve(runs: list[Run], curve: str) -> str:
+    """Which curve of the runs a number comes from: the file, and the episodes and policy behind it.
 
     From run.json `curves` where the runs record it (saying so), else from what the training loop writes.
     """

@@ -3,9 +3,9 @@
 States: ``running`` (a live process holds its lock; its env steps are the latest logged step),
 ``done``, ``failed`` (run.json says why), ``pending`` (planned by a sweep but not started, or started and
 not finished with nobody holding it: the next sweep resumes it from its checkpoint), ``corrupt`` (run.json
-does not read, or it records a checkpoint that is not there; left out of the totals, and the command
-exits with code 2 after naming the file). Runs a sweep planned that have no directory yet come from the
-sweep's record in ``<results>/.sweeps/``.
+does not read, or is missing beside a run's logs or checkpoint, or it records a checkpoint that is not
+there; left out of the totals, and the command exits with code 2 after naming the file). Runs a sweep
+planned that have no directory yet come from the sweep's record in ``<results>/.sweeps/``.
 """
 
 from __future__ import annotations
@@ -18,11 +18,12 @@ from typing import Any
 from md_bench.errors import DamagedFile, UserError
 from md_bench.launch.lock import holder
 from md_bench.launch.plan import read_manifests
-from md_bench.training.run_dir import LOCK_FILE, RESTART_PREFIX, RunDir
+from md_bench.training.run_dir import LOCK_FILE, LOGS, RESTART_PREFIX, RunDir
 
 __all__ = ["RunStatus", "collect_status", "format_status"]
 
 STATES = ("done", "running", "pending", "failed", "corrupt")
+_MARKERS = {"run.json", LOCK_FILE, *LOGS}
 _NOTE_WIDTH = 60
 
 
@@ -61,17 +62,18 @@ def _int(value: Any) -> int:
 def _one(run_dir: Path, root: Path, planned: dict[str, Any] | None) -> RunStatus | None:
     run = RunDir(run_dir)
     found = holder(run_dir)
-    if not run.exists() and found is None and planned is None:
+    if not run.exists() and found is None and planned is None and not run.run_files():
         return None  # a lock left by a start that never began, outside any sweep: not a run
     meta: dict[str, Any] = {}
     damage: DamagedFile | None = None
-    if run.exists():
-        try:
+    try:
+        run.check_run_json()  # a run's logs or checkpoint without run.json: corrupt, as a rerun refuses it
+        if run.exists():
             meta = run.read_meta()
             if meta.get("status") != "done":  # a finished run needs no checkpoint (deleting it saves disk)
                 run.check_checkpoint(meta)
-        except DamagedFile as error:
-            damage = error
+    except DamagedFile as error:
+        damage = error
     parts = run_dir.relative_to(root).parts
     guess = dict(zip(("suite", "algo", "task"), parts[-4:-1], strict=True)) if len(parts) >= 4 else {}
     recorded = {k: meta[k] for k in ("suite", "algo", "task", "seed") if k in meta}
@@ -102,6 +104,17 @@ def _archived(path: Path, root: Path) -> bool:
     return any(part.startswith(RESTART_PREFIX) for part in path.relative_to(root).parts)
 
 
+def _run_dirs(root: Path) -> set[Path]:
+    """Directories with a run.json, a lock, a log or a checkpoint (one walk; logs alone are a damaged run)."""
+    found = set()
+    for path in root.rglob("*"):
+        if path.name in _MARKERS:
+            found.add(path.parent)
+        elif path.name == "state.json" and path.parent.name in ("checkpoint", "checkpoint.old"):
+            found.add(path.parent.parent)
+    return found
+
+
 def collect_status(root: Path) -> list[RunStatus]:
     """The status of every run directory under ``root`` and of every planned run without one."""
     root = Path(root)
@@ -109,8 +122,7 @@ def collect_status(root: Path) -> list[RunStatus]:
         raise UserError(f"results directory {str(root)!r} does not exist; give the --results of a sweep "
                         "(default results/runs)")
     planned = {run["dir"]: run for run in read_manifests(root)}
-    dirs = {p.parent for p in root.rglob("run.json")} | {p.parent for p in root.rglob(LOCK_FILE)}
-    dirs = {d for d in dirs if d != root and not _archived(d, root)}
+    dirs = {d for d in _run_dirs(root) if d != root and not _archived(d, root)}
     rows = [_one(d, root, planned.get(str(d.relative_to(root)))) for d in dirs]
     seen = {str(d.relative_to(root)) for d in dirs}
     for rel, run in planned.items():

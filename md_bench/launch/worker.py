@@ -43,17 +43,6 @@ def _usr2_as_sigterm(signum: int, frame: Any) -> None:
     os.kill(os.getpid(), signal.SIGTERM)
 
 
-def _mark_crashed(out: Path, error: BaseException) -> None:
-    """An exception other than RunFailed also fails the run, so a sweep does not retry it on its own."""
-    run = RunDir(out)
-    try:
-        meta = run.read_meta()
-    except (OSError, UserError):  # no run.json, or a damaged one: nothing to mark
-        return
-    meta.update(status="failed", error=f"crashed: {type(error).__name__}: {error}".strip())
-    run.write_meta(meta)
-
-
 def run(argv: Sequence[str]) -> int:
     """Train one run under its lock; returns one of the ``EXIT_*`` codes.
 
@@ -106,9 +95,13 @@ def _train_held(args: argparse.Namespace, out: Path) -> int:
     except (UserError, md_envs.UnknownEnvError) as error:
         print(f"md-bench: error: {error}", file=sys.stderr)
         return EXIT_USER_ERROR
-    except Exception as error:  # any crash is recorded in run.json, then reported
+    except KeyboardInterrupt as error:  # a second SIGINT while checkpointing: the last checkpoint is whole
+        from md_bench.launch.interrupts import interrupted_exit
+
+        return interrupted_exit(out, error)
+    except Exception as error:  # any crash is recorded in run.json (train does so too), then reported
         traceback.print_exc()
-        _mark_crashed(out, error)
+        RunDir(out).mark_crashed(error)
         return EXIT_FAILED
     last = "-" if result.last_eval is None else f"{result.last_eval:.1f}"
     note = f" ({result.message})" if result.message else ""

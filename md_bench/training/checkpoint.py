@@ -6,14 +6,22 @@ size of every log). The replay rows live in ``replay/`` (chunk files, or the dis
 arrays) that the checkpoint references by row counts; the checkpoint never copies them.
 
 The previous checkpoint stays in ``checkpoint.old/``: when ``checkpoint/`` is damaged (a truncated copy,
-a disk error) the run falls back to it and says so, instead of losing the run.
+a disk error), or the logs no longer hold the rows it counts, a resume falls back to it and says so,
+instead of losing the run.
+
+Both torch files load with ``weights_only=True``: a run directory is data, and unpickling arbitrary objects
+from it could run code. The RNG states are stored as tensors, lists and ints for that reason. A checkpoint
+that needs full unpickling (one written before this, or one altered) is refused unless the user says the
+directory is trusted (``MD_BENCH_TRUST_CHECKPOINT=1``), and then loads after a warning.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import pickle
 import shutil
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -22,7 +30,7 @@ from typing import Any
 
 import torch
 
-from md_bench.errors import DamagedFile, first_line
+from md_bench.errors import DamagedFile, UserError, first_line
 from md_bench.training.run_dir import (
     CHECKPOINT_FILES,
     RunDir,
@@ -32,14 +40,28 @@ from md_bench.training.run_dir import (
 )
 
 __all__ = [
+    "TRUST_ENV",
     "Checkpoint",
     "Found",
+    "UntrustedCheckpoint",
     "find_checkpoint",
+    "find_resumable",
     "is_checkpoint",
     "promote_old",
     "read_checkpoint",
     "save_checkpoint",
 ]
+
+
+#: Set to 1 to load checkpoints that need full unpickling (older md-bench ones) from directories you trust.
+TRUST_ENV = "MD_BENCH_TRUST_CHECKPOINT"
+
+
+class UntrustedCheckpoint(UserError):
+    """A checkpoint file holds pickled objects beyond tensors and plain values, and nobody vouched for it.
+
+    Not a ``DamagedFile``: the file reads, so no fallback to ``checkpoint.old/`` hides the question.
+    """
 
 
 class Checkpoint(dict):
@@ -86,10 +108,33 @@ def save_checkpoint(
     os.replace(tmp, run.checkpoint)
 
 
+def _unsafe_detail(error: pickle.UnpicklingError) -> str:
+    """What torch's weights-only loader refused, from its long message (e.g. ``Unsupported global: ...``)."""
+    for line in str(error).splitlines():
+        if "error:" in line:
+            return line.split("error:", 1)[1].strip().split(". ")[0].rstrip(".")[:120]
+    return first_line(error)[:120]
+
+
 def _torch_load(path: Path, map_location: str | torch.device) -> Any:
     try:
-        return torch.load(path, map_location=map_location, weights_only=False)
+        return torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as error:  # the weights-only loader refused an object: not a torn file
+        refused = error
     except Exception as error:  # torch, zipfile and pickle each raise their own kind for a torn file
+        raise DamagedFile(path, f"not a readable torch file ({first_line(error)})") from None
+    detail = _unsafe_detail(refused)
+    if os.environ.get(TRUST_ENV) != "1":
+        raise UntrustedCheckpoint(
+            f"{path}: holds pickled objects beyond tensors and plain values ({detail}), and loading it could "
+            f"run code; it is from an older md-bench or was altered: if you trust this run directory, rerun "
+            f"with {TRUST_ENV}=1 (a resumed run writes its next checkpoint in the safe format)"
+        )
+    print(f"md-bench: warning: {path}: loading pickled objects ({detail}) because {TRUST_ENV}=1; this can "
+          "run code", file=sys.stderr, flush=True)
+    try:
+        return torch.load(path, map_location=map_location, weights_only=False)
+    except Exception as error:
         raise DamagedFile(path, f"not a readable torch file ({first_line(error)})") from None
 
 
@@ -137,6 +182,36 @@ def find_checkpoint(run: RunDir, map_location: str | torch.device = "cpu") -> Fo
     raise DamagedFile(first.path, f"{first.problem} ({more})", restart_remedy(run.path))
 
 
+def find_resumable(run: RunDir, map_location: str | torch.device = "cpu") -> Found | None:
+    """The checkpoint a resume continues from: ``find_checkpoint``'s, if the logs hold what it recorded.
+
+    A log shorter than the size the checkpoint recorded, or whose recorded size does not end a row, would
+    be continued from torn bytes: then ``checkpoint.old/`` is used if the logs agree with it (``problem``
+    says what was wrong), else ``DamagedFile`` names the log.
+    """
+    found = find_checkpoint(run, map_location)
+    if found is None:
+        return None
+    torn = run.torn_log(found.checkpoint["state"]["logs"], f"{found.path.name}/state.json")
+    if torn is None:
+        return found
+    more = "no checkpoint.old/ to fall back to"
+    if found.path == run.checkpoint and run.checkpoint_old.exists():
+        more = "checkpoint.old/ does not read either"
+        try:
+            old = read_checkpoint(run.checkpoint_old, map_location)
+        except DamagedFile:
+            old = None
+        if old is not None:
+            older = run.torn_log(old["state"]["logs"], "checkpoint.old/state.json")
+            if older is None:
+                return Found(old, run.checkpoint_old, torn)
+            more = f"checkpoint.old/ does not fit either: {older.problem}"
+    elif found.path == run.checkpoint_old:
+        more = f"checkpoint/ does not read either ({found.problem.problem if found.problem else 'missing'})"
+    raise DamagedFile(torn.path, f"{torn.problem}; {more}", restart_remedy(run.path))
+
+
 def promote_old(run: RunDir, found: Found) -> str:
     """Make a ``checkpoint.old/`` a resume fell back to the current one; the damaged one is kept aside.
 
@@ -147,7 +222,7 @@ def promote_old(run: RunDir, found: Found) -> str:
     if run.checkpoint.exists():
         aside = run.path / f"checkpoint.damaged-{time.strftime('%Y%m%d-%H%M%S')}"
         os.replace(run.checkpoint, aside)
-        note += f"; moved it to {aside.name}/"
+        note += f"; moved checkpoint/ to {aside.name}/"
     os.replace(run.checkpoint_old, run.checkpoint)
     found.path = run.checkpoint
     return f"{note}; resuming from checkpoint.old/ at {found.env_steps} env steps instead"

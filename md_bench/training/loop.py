@@ -25,7 +25,8 @@ import torch
 import md_envs
 from md_bench import agents
 from md_bench.errors import UserError
-from md_bench.training.checkpoint import find_checkpoint, promote_old, save_checkpoint
+from md_bench.provenance import code_version, resume_entry
+from md_bench.training.checkpoint import find_resumable, promote_old, save_checkpoint
 from md_bench.training.config import ExperimentConfig
 from md_bench.training.env_pool import EnvPool, env_seeds
 from md_bench.training.evaluate import eval_seed, evaluate_episodes, to_tensor
@@ -45,6 +46,7 @@ from md_bench.training.video import log_video, write_video
 
 __all__ = [
     "RESUMABLE_KEYS",
+    "Interrupted",
     "RunFailed",
     "RunResult",
     "check_same_config",
@@ -105,11 +107,25 @@ def _versions() -> dict[str, str]:
     return out
 
 
+class Interrupted(KeyboardInterrupt):
+    """A stop signal the run could not act on by checkpointing (``signal``: its name)."""
+
+    def __init__(self, name: str):
+        super().__init__(name)
+        self.signal = name
+
+
 class _StopFlag:
-    """SIGTERM, SIGUSR1 and a first Ctrl-C ask the loop to checkpoint and stop between steps."""
+    """SIGTERM, SIGUSR1 and a first Ctrl-C ask the loop to checkpoint and stop between steps.
+
+    A signal held while the process started (``md_bench.launch.interrupts.StartupSignals``, found as the
+    handler this one replaces) counts as received. A second Ctrl-C raises KeyboardInterrupt and sets
+    ``forced``, so whatever error that causes inside a half-written checkpoint reads as the interrupt.
+    """
 
     def __init__(self) -> None:
         self.signal: str | None = None
+        self.forced = False
         self._previous: dict[int, Any] = {}
 
     def __enter__(self) -> _StopFlag:
@@ -118,11 +134,17 @@ class _StopFlag:
             try:
                 self._previous[sig] = signal.signal(sig, self._handle)
             except ValueError:  # not in the main thread: no handlers
-                pass
+                continue
+            held = getattr(self._previous[sig], "pending", None)
+            if held and self.signal is None:
+                self.signal = signal.Signals(held[0]).name
+            if held:
+                held.clear()
         return self
 
     def _handle(self, signum: int, frame: Any) -> None:
         if self.signal is not None and signum == signal.SIGINT:
+            self.forced = True
             raise KeyboardInterrupt
         self.signal = signal.Signals(signum).name
         note(f"md-bench: {self.signal}: stopping after this update, writing a checkpoint")  # at once
@@ -180,17 +202,24 @@ class _Trainer:
     # --- state ------------------------------------------------------------------------------------------
 
     def _rng_state(self) -> dict[str, Any]:
+        """Every RNG state as tensors, tuples, lists and ints (what ``weights_only=True`` loads)."""
+        name, key, pos, has_gauss, gauss = np.random.get_state()
         return {
             "python": random.getstate(),
-            "numpy": np.random.get_state(),
+            "numpy": {"name": str(name), "key": torch.from_numpy(key.astype(np.int64)), "pos": int(pos),
+                      "has_gauss": int(has_gauss), "gauss": float(gauss)},
             "torch": torch.get_rng_state(),
             "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
-            "action_space": self.act_space.np_random.bit_generator.state,
+            "action_space": _plain(self.act_space.np_random.bit_generator.state),
         }
 
     def _set_rng_state(self, rng: dict[str, Any]) -> None:
-        random.setstate(rng["python"])
-        np.random.set_state(rng["numpy"])
+        random.setstate(tuple(rng["python"]))
+        state = rng["numpy"]
+        if isinstance(state, dict):  # else an older checkpoint's numpy tuple (loaded only when trusted)
+            key = np.asarray(state["key"], dtype=np.int64).astype(np.uint32)
+            state = (state["name"], key, state["pos"], state["has_gauss"], state["gauss"])
+        np.random.set_state(state)
         torch.set_rng_state(rng["torch"])
         if rng["cuda"] and torch.cuda.is_available():
             torch.cuda.set_rng_state_all(rng["cuda"])
@@ -199,6 +228,8 @@ class _Trainer:
     def checkpoint(self) -> None:
         """Save everything a resume needs, then record it in run.json (which a resume checks against)."""
         self.replay.flush(self.run.replay)
+        for log in self.logs.values():  # on disk before their sizes go into the checkpoint
+            log.sync()
         c = self.counters
         state = {
             "counters": {k: getattr(c, k) for k in c.__dataclass_fields__},
@@ -213,8 +244,12 @@ class _Trainer:
         self.run.write_meta(self.meta)
 
     def restore(self, meta: dict[str, Any]) -> int | None:
-        """Load the newest checkpoint that reads; None for a fresh start (refused if run.json says steps)."""
-        found = find_checkpoint(self.run, map_location=self.device)
+        """Load the newest checkpoint that reads and that the logs agree with; None for a fresh start.
+
+        A fresh start is refused if run.json records steps; a torn log falls back to checkpoint.old/ or is
+        refused (``find_resumable``).
+        """
+        found = find_resumable(self.run, map_location=self.device)
         if found is None:
             self.run.check_checkpoint(meta)
             self.run.truncate_logs({})
@@ -401,6 +436,15 @@ class _Trainer:
             self.wandb.scalar(key, value, self.counters.env_steps)
 
 
+def _plain(value: Any) -> Any:
+    """A bit generator's state with numpy arrays and scalars as lists and numbers (weights-only safe)."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, np.ndarray | np.generic):
+        return value.tolist()
+    return value
+
+
 def make_eval_env(cfg: ExperimentConfig, env: Any, video: bool) -> Any:
     """The evaluation env: ``env`` itself, or a rendering copy where videos need frames of a vector env."""
     image_obs = len(env.observation_space.shape) == 3
@@ -452,6 +496,7 @@ def train(
         moved = run.move_aside()
         if moved is not None:
             say(f"md-bench: restarting {run.path} from step 0; its earlier files are in {moved}")
+    run.check_run_json()  # logs, replay or a checkpoint without run.json: refused, never cut or resumed
     meta: dict[str, Any] = {}
     resuming = run.exists()
     if resuming:
@@ -476,13 +521,36 @@ def train(
                 f"give --steps {reached} or more to finish it, or --restart to start it over"
             )
     with _StopFlag() as stop:
-        return _train(cfg, run, stop, meta, say)
+        if stop.signal:  # held while the process started: stop before anything changes
+            return _stopped_before_start(run, meta, stop.signal)
+        try:
+            return _train(cfg, run, stop, meta, say)
+        except (UserError, RunFailed, md_envs.UnknownEnvError):
+            raise
+        except Exception as error:
+            if stop.forced:  # a second Ctrl-C broke a checkpoint write: the last checkpoint is whole
+                raise Interrupted("SIGINT") from None
+            run.mark_crashed(error)  # as the sweep worker does: status failed, with the reason
+            raise
+
+
+def _stopped_before_start(run: RunDir, meta: dict[str, Any], name: str) -> RunResult:
+    """The run's answer to a stop signal that came before training began: nothing is trained or changed.
+
+    A run with a checkpoint ends as stopped (resumable); one without raises ``Interrupted``.
+    """
+    if run.exists() and run.has_checkpoint():
+        return RunResult(run.path, "running", run.checkpoint_steps(), meta.get("last_eval"),
+                         message=f"stopped by {name} before training started; nothing changed, rerun the "
+                                 "same command to resume")
+    raise Interrupted(name)
 
 
 def _train(
     cfg: ExperimentConfig, run: RunDir, stop: _StopFlag, old_meta: dict[str, Any], say: Callable[[str], Any]
 ) -> RunResult:
     suite, task = suite_and_task(cfg.env.task)
+    code = code_version()  # one git call per start
     trainer = _Trainer(cfg, run, say)
     resumed_from = trainer.restore(old_meta)
     if resumed_from is not None:
@@ -506,6 +574,11 @@ def _train(
     }
     if resumed_from is not None:
         meta["checkpoint_env_steps"] = resumed_from
+    # code: what started the run (None: before run.json recorded it); resumes: each later start
+    earlier = old_meta.get("resumes") if resumed_from is not None else None
+    meta["code"] = old_meta.get("code") if resumed_from is not None else code
+    meta["resumes"] = [*(earlier if isinstance(earlier, list) else []),
+                       *([resume_entry(resumed_from, code)] if resumed_from is not None else [])]
     trainer.meta = meta
     run.write_meta(meta)
     trainer.logs = run.open_logs()

@@ -17,10 +17,11 @@ Layout (``step`` is always env steps, i.e. frames after action repeat)::
     lock, lock.json the run's lock and who holds it (md_bench.launch.lock); launch.log: a sweep's output
     restarted-<time>/  what ``md-bench run --restart`` moved aside
 
-Rows are appended and flushed as they happen. A checkpoint records each log's size in bytes; resuming
-truncates the logs back to those sizes, so no row is duplicated or missing. run.json records the env steps
-of the last checkpoint (``checkpoint_env_steps``), so a checkpoint that goes missing is noticed instead of
-silently starting the run again from step 0.
+Rows are appended and flushed as they happen, and fsynced before a checkpoint records each log's size in
+bytes; resuming truncates the logs back to those sizes, so no row is duplicated or missing, and a log shorter
+than its size (or whose size does not end a row) is never continued. run.json records the env steps of the
+last checkpoint (``checkpoint_env_steps``), so a checkpoint that goes missing is noticed instead of silently
+starting the run again from step 0; a directory with a run's files but no run.json is refused the same way.
 """
 
 from __future__ import annotations
@@ -117,6 +118,11 @@ class AppendLog:
         else:
             self._handle.write(json.dumps(row, sort_keys=True) + "\n")
         self._handle.flush()
+
+    def sync(self) -> None:
+        """Flush the rows to disk (fsync), so a size a checkpoint records survives an OS crash too."""
+        self._handle.flush()
+        os.fsync(self._handle.fileno())
 
     def close(self) -> None:
         """Close the file handle."""
@@ -217,6 +223,65 @@ class RunDir:
             what = f"{', '.join(lost)} missing" if self.checkpoint.is_dir() else "missing"
             raise DamagedFile(self.checkpoint, f"{what} (and no whole checkpoint.old), but run.json records "
                               f"a checkpoint at {steps} env steps", restart_remedy(self.path))
+
+    def torn_log(self, sizes: dict[str, int], source: str) -> DamagedFile | None:
+        """The first log that does not hold whole rows up to the size ``source`` recorded; None if all do.
+
+        A log shorter than recorded lost rows the checkpoint counts (an OS crash before the data reached
+        the disk, a cut); a recorded size that does not end a row means the file was changed. Resuming
+        from either would glue new rows onto torn bytes.
+        """
+        for name in LOGS:
+            want, path = int(sizes.get(name, 0) or 0), self.path / name
+            if want <= 0:
+                continue
+            try:
+                with open(path, "rb") as handle:
+                    have = handle.seek(0, os.SEEK_END)
+                    handle.seek(max(0, want - 1))
+                    end = handle.read(1)
+            except FileNotFoundError:
+                return DamagedFile(path, f"missing, but {source} records {want} bytes of it")
+            except OSError as error:
+                return DamagedFile(path, f"not readable ({first_line(error)})")
+            if have < want:
+                return DamagedFile(path, f"{have} bytes, shorter than the {want} bytes {source} records "
+                                   "(a torn or cut log)")
+            if end != b"\n":
+                return DamagedFile(path, f"byte {want}, where {source} records the end of a row, is not a "
+                                   "newline (the log was changed)")
+        return None
+
+    def run_files(self) -> list[str]:
+        """What of a run the directory holds (logs, replay rows, checkpoints); lock files do not count."""
+        found = [name for name in LOGS if (self.path / name).is_file() and (self.path / name).stat().st_size]
+        for folder in (self.replay, self.checkpoint, self.checkpoint_old):
+            if folder.is_dir() and any(p.is_file() for p in folder.rglob("*")):
+                found.append(f"{folder.name}/")
+        return found
+
+    def check_run_json(self) -> None:
+        """Refuse a directory that holds a run's files but no run.json (it records the config they are of).
+
+        Starting it from step 0 would cut its logs and delete its replay; resuming its checkpoint would run
+        under a config nothing checks.
+        """
+        found = [] if self.exists() else self.run_files()
+        if found:
+            raise DamagedFile(self.run_json, f"missing, but the directory holds {', '.join(found)} of a run",
+                              restart_remedy(self.path))
+
+    def mark_crashed(self, error: BaseException) -> None:
+        """Record in run.json that the run failed on ``error`` (nothing when run.json does not read).
+
+        So that ``status`` shows it failed, with the reason, and a sweep does not retry it on its own.
+        """
+        try:
+            meta = self.read_meta()
+        except (OSError, UserError):
+            return
+        meta.update(status="failed", error=f"crashed: {type(error).__name__}: {first_line(error)}")
+        self.write_meta(meta)
 
     def checkpoint_steps(self) -> int:
         """Env steps of the newest checkpoint whose state.json reads (what a resume starts from); 0: none."""
