@@ -39,7 +39,8 @@ def _run_json(**fields: object) -> Callable[[Path, pytest.MonkeyPatch], None]:
         run.mkdir(parents=True)
         from md_bench.training.config import resolve_config
 
-        config = resolve_config("md", "tiny", "three_ring", ["run.seed=0"]).with_resolved_precision().to_dict()
+        cfg = resolve_config("md", "tiny", "three_ring", ["run.seed=0"]).with_resolved_precision()
+        config = cfg.to_dict()
         meta = {"algo": "md", "task": "three_ring", "suite": "three-ring", "seed": 0, "status": "running",
                 "budget": 20000, "env_steps": 0, "config": config}
         meta.update(fields)

@@ -33,6 +33,20 @@ def parse_steps(text: str) -> float:
     return value
 
 
+def _tasks_arg(text: str) -> str:
+    """--tasks: a suite or a comma list of known task names (a typo would silently keep every task)."""
+    from md_envs.suites import SUITES, all_tasks
+
+    known = {spec.task for spec in all_tasks()}
+    names = [t.strip() for t in str(text).split(",") if t.strip()]
+    unknown = [t for t in names if t not in known]
+    if text not in SUITES and (unknown or not names):
+        raise argparse.ArgumentTypeError(
+            f"unknown task {unknown[0] if unknown else text!r}; give a suite ({', '.join(SUITES)}) or a "
+            f"comma list of its tasks, e.g. cup_catch,finger_spin")
+    return text
+
+
 def _bin(text: str) -> float:
     """--bin: env steps per window, or 0 for none."""
     return 0.0 if str(text).strip() in ("0", "none") else parse_steps(text)
@@ -158,6 +172,7 @@ def _common(p: argparse.ArgumentParser, default_out: str, no_reps: str) -> None:
     from_curves.add_argument(
         "--tasks",
         default=None,
+        type=_tasks_arg,
         metavar="LIST|SUITE",
         help="keep only these tasks of every curve SOURCE: a comma list (cup_catch,finger_spin) or a suite "
         "name (dmc-proprio-cpu); default every task",
