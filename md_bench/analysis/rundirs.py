@@ -7,6 +7,7 @@ notes returned say which were left out, so nothing is dropped silently.
 
 from __future__ import annotations
 
+import io
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,6 +17,7 @@ import pandas as pd
 from md_bench.analysis.curves import numeric_column, seed_key, validate_curves
 from md_bench.analysis.labels import canonical_task
 from md_bench.errors import UserError
+from md_bench.logfiles import complete_text
 
 __all__ = [
     "CURVES",
@@ -172,8 +174,10 @@ def read_run_curve(run: Run, curve: str = "eval") -> pd.DataFrame:
     path = run.path / name
     if not path.is_file():
         raise UserError(f"{run.path}: no {name} (a run directory holds run.json, eval.csv and scores.csv)")
+    text = complete_text(path, done=not run.partial)  # a torn last row: refused (done) or left out
     try:
-        df = pd.read_csv(path, dtype=str, keep_default_na=False, na_values=[""], skipinitialspace=True)
+        df = pd.read_csv(io.StringIO(text), dtype=str, keep_default_na=False, na_values=[""],
+                         skipinitialspace=True)
     except pd.errors.EmptyDataError:
         raise UserError(f"{path}: empty file; expected the header {','.join(header)}") from None
     except (pd.errors.ParserError, UnicodeDecodeError) as e:

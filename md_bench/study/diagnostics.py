@@ -7,14 +7,13 @@ budget), past the first updates where the slow relay targets are still near zero
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from md_bench.study.landscape import GATEWAY_RADIUS, gateway_distance, ring_mask
-from md_bench.study.rundata import RunData
+from md_bench.study.rundata import RunData, read_jsonl
 from md_envs.three_ring.geometry import RingGeometry
 
 __all__ = ["DIAGNOSTIC_COLUMNS", "METRIC_KEYS", "mean_diagnostics", "run_diagnostics"]
@@ -38,17 +37,13 @@ def _second_half_means(run: RunData) -> tuple[int, dict[str, float]]:
     path = run.path / "metrics.jsonl"
     values: dict[str, list[float]] = {key: [] for key in METRIC_KEYS}
     rows = 0
-    if path.exists():
-        for line in path.read_text().splitlines():
-            if not line.strip():
-                continue
-            row = json.loads(line)
-            if int(row.get("step", 0)) * 2 < run.budget:
-                continue
-            rows += 1
-            for key in METRIC_KEYS:
-                if key in row and row[key] is not None:
-                    values[key].append(float(row[key]))
+    for row in read_jsonl(path, done=run.status == "done"):  # a torn row: one line naming the file
+        if int(row.get("step", 0)) * 2 < run.budget:
+            continue
+        rows += 1
+        for key in METRIC_KEYS:
+            if key in row and row[key] is not None:
+                values[key].append(float(row[key]))
     return rows, {column: float(np.mean(values[key])) if values[key] else float("nan")
                   for key, column in METRIC_KEYS.items()}
 

@@ -1,18 +1,27 @@
 """What the study reads from a run directory: its status, training episodes, evaluations and start snapshots.
 
 Only files: run.json, episodes.jsonl, eval.csv and starts/update_*.npz (never checkpoints, never torch).
+A damaged file is one line naming it, as ``md-bench status`` says it: a run.json that does not read, logs
+without a run.json, a torn row in a done run's log. A run that is not done may end in half a row (it is
+still writing, or was killed): that row is left out.
 """
 
 from __future__ import annotations
 
+import io
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
-__all__ = ["EPISODE_COLUMNS", "RunData", "StartSnapshot", "read_run"]
+from md_bench.errors import DamagedFile, first_line
+from md_bench.logfiles import complete_text
+from md_bench.training.run_dir import RunDir, restart_remedy
+
+__all__ = ["EPISODE_COLUMNS", "RunData", "StartSnapshot", "read_jsonl", "read_run"]
 
 EPISODE_COLUMNS = ("step", "return", "length", "ring_max", "ring2_step", "ring3_step")
 
@@ -56,13 +65,34 @@ class RunData:
         return steps
 
 
-def _read_episodes(path: Path) -> pd.DataFrame:
+def read_jsonl(path: Path, done: bool) -> list[dict[str, Any]]:
+    """The rows of a JSON-lines log (``complete_text`` rules); a row that is not a JSON object is refused."""
     rows = []
-    if path.exists():
-        for line in path.read_text().splitlines():
-            if line.strip():
-                rows.append(json.loads(line))
-    frame = pd.DataFrame(rows)
+    for number, line in enumerate(complete_text(path, done).splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except ValueError as error:
+            raise DamagedFile(path, f"line {number} is not JSON ({first_line(error)})") from None
+        if not isinstance(row, dict):
+            raise DamagedFile(path, f"line {number} is not a JSON object")
+        rows.append(row)
+    return rows
+
+
+def _read_evals(path: Path, done: bool) -> pd.DataFrame:
+    text = complete_text(path, done)
+    if not text.strip():
+        return pd.DataFrame(columns=["step", "return", "episodes"])
+    try:
+        return pd.read_csv(io.StringIO(text))
+    except (pd.errors.ParserError, ValueError) as error:
+        raise DamagedFile(path, f"not a readable CSV file ({first_line(error)})") from None
+
+
+def _read_episodes(path: Path, done: bool) -> pd.DataFrame:
+    frame = pd.DataFrame(read_jsonl(path, done))
     for column in EPISODE_COLUMNS:
         if column not in frame:
             frame[column] = pd.Series(dtype=np.float64)
@@ -70,17 +100,24 @@ def _read_episodes(path: Path) -> pd.DataFrame:
 
 
 def read_run(algo: str, seed: int, path: Path, budget: int) -> RunData:
-    """Read the run in ``path``; a directory without run.json reads as status ``missing``."""
+    """Read the run in ``path``; a directory without run.json (nor a run's files) reads as ``missing``.
+
+    ``DamagedFile`` for a run.json that does not read, a run's files without one, or a torn done run.
+    """
     path = Path(path)
+    run = RunDir(path)
+    run.check_run_json()
+    meta = run.read_meta() if run.exists() else {"status": "missing"}
+    status = str(meta.get("status", "missing"))
     try:
-        meta = json.loads((path / "run.json").read_text())
-    except (OSError, ValueError):
-        meta = {"status": "missing"}
-    evals = pd.read_csv(path / "eval.csv") if (path / "eval.csv").exists() else pd.DataFrame(
-        columns=["step", "return", "episodes"])
+        budget, env_steps = int(meta.get("budget", budget)), int(meta.get("env_steps") or 0)
+    except (TypeError, ValueError):
+        problem = "budget and env_steps must be numbers"
+        raise DamagedFile(run.run_json, problem, restart_remedy(path)) from None
+    done = status == "done"
     snapshots = tuple(sorted((path / "starts").glob("update_*.npz")))
-    return RunData(algo, seed, path, str(meta.get("status", "missing")), int(meta.get("budget", budget)),
-                   int(meta.get("env_steps", 0)), _read_episodes(path / "episodes.jsonl"), evals, snapshots)
+    return RunData(algo, seed, path, status, budget, env_steps, _read_episodes(path / "episodes.jsonl", done),
+                   _read_evals(path / "eval.csv", done), snapshots)
 
 
 EVAL_EPISODE_COLUMNS = ("step", "episode", "start_angle", "return", "length", "ring_max", "ring2_step",
