@@ -8,7 +8,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-__all__ = ["register_precondition"]
+__all__ = ["register_precondition", "strict_json"]
 
 
 def register_precondition(which: Any) -> None:
@@ -54,17 +54,17 @@ def run_precondition(args: argparse.Namespace) -> int:
         passed = passed and result.passed
     if args.out is not None:
         write_atomic(args.out, "\n".join(blocks))
-        write_atomic(args.out.with_suffix(".json"), json.dumps(_finite(data), indent=1) + "\n")
+        write_atomic(args.out.with_suffix(".json"), json.dumps(strict_json(data), indent=1) + "\n")
         print(f"wrote {args.out} and {args.out.with_suffix('.json')}")
     return 0 if passed else 1
 
 
-def _finite(value: Any) -> Any:
-    """NaN as None, so the JSON is strict."""
+def strict_json(value: Any) -> Any:
+    """NaN as None (and tuples as lists), so the JSON is strict."""
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
+        return {k: strict_json(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
-        return [_finite(v) for v in value]
+        return [strict_json(v) for v in value]
     return value

@@ -31,7 +31,9 @@ from md_bench.study.hitting import (
     ratio_table,
     summary_table,
 )
+from md_bench.study.ladder import ladder_markdown, ladder_tables
 from md_bench.study.landscape import GATEWAY_RADIUS, Landscape, landscape_of, landscape_rows
+from md_bench.study.precondition_summary import precondition_markdown, precondition_of
 from md_bench.study.references import POLICIES, ReferenceRollout, run_reference
 from md_bench.study.rundata import RunData, read_run
 from md_bench.study.three_ring import ALGO_NAMES, LEVELS, REFERENCE_ALGO, StudyBudget
@@ -169,7 +171,8 @@ def _level_line(level: str) -> str:
 
 def _markdown(budget: StudyBudget, level: str, steps: int, summary: pd.DataFrame, ratios: pd.DataFrame,
               runs: Sequence[RunData], refs: Sequence[ReferenceRollout], left_out: Sequence[str],
-              command: str, n_boot: int, diagnostics: pd.DataFrame, landscape: pd.DataFrame) -> str:
+              command: str, n_boot: int, diagnostics: pd.DataFrame, landscape: pd.DataFrame,
+              extra: Sequence[str] = ()) -> str:
     lines = [
         f"# Three-Ring case study: first hitting times (budget `{budget.name}`, difficulty `{level}`)",
         "",
@@ -234,7 +237,7 @@ def _markdown(budget: StudyBudget, level: str, steps: int, summary: pd.DataFrame
     lines += ["", "The expert and the random policy run directly in the env (state observations; the "
               "dynamics do not depend on the observation), one rollout per seed over the same budget; the "
               "expert's rollout stops after the episode in which it reaches ring 3.", ""]
-    lines += _diagnostics_markdown(diagnostics) + _landscape_markdown(landscape)
+    lines += [*extra, *_diagnostics_markdown(diagnostics), *_landscape_markdown(landscape)]
     if left_out:
         lines += ["Runs not in these tables (not done): " + ", ".join(left_out) + ".", ""]
     lines += ["Figures: `starts.png` (where imagination starts, decoded ball positions over the rings, "
@@ -367,6 +370,11 @@ def write_report(budget: StudyBudget, specs: Sequence[RunSpec], out: Path, comma
             land_rows += [{"algo": run.algo, "seed": run.seed, "env_step": land.env_step, **row}
                           for row in landscape_rows(land, geometry)]
     landscape = pd.DataFrame(land_rows, columns=list(LANDSCAPE_COLUMNS))
+    prefill = int(budget.setting("run.prefill", 1024))
+    per_run, ladder = ladder_tables(runs, prefill, steps, REFERENCE_ALGO, n_boot=n_boot, seed=boot_seed)
+    checks = [(run, precondition_of(run.path, run.env_steps)) for run in runs]
+    extra = [*precondition_markdown([(f"{run.algo}/seed_{run.seed}", c) for run, c in checks if c]),
+             *ladder_markdown(per_run, ladder, REFERENCE_ALGO, steps, prefill)]
 
     paths = {name: out / name for name in OUTPUT_FILES}
     atomic_write_text(paths["hitting_times.csv"], hits.to_csv(index=False))
@@ -374,7 +382,13 @@ def write_report(budget: StudyBudget, specs: Sequence[RunSpec], out: Path, comma
     atomic_write_text(paths["diagnostics.csv"], diagnostics.to_csv(index=False))
     atomic_write_text(paths["landscape.csv"], landscape.to_csv(index=False))
     atomic_write_text(paths["summary.md"], _markdown(budget, level, steps, summary, ratios, runs, refs,
-                                                     left_out, command, n_boot, diagnostics, landscape))
+                                                     left_out, command, n_boot, diagnostics, landscape,
+                                                     extra))
+    extra_files = []
+    if not per_run.empty:  # runs with fixed-start evaluations (the mech budget): the ladder's files
+        for name, frame in (("ladder_runs.csv", per_run), ("ladder.csv", ladder)):
+            atomic_write_text(out / name, frame.to_csv(index=False))
+            extra_files.append(out / name)
     by_algo = {algo: [run for run in runs if run.algo == algo] for algo in algos}
     starts = {algo: pooled_snapshots(mine, budget.snapshots, geometry) for algo, mine in by_algo.items()}
     _save_png(plot_starts({a: s for a, s in starts.items() if s} or {"no snapshots": []}, geometry),
@@ -384,7 +398,7 @@ def write_report(budget: StudyBudget, specs: Sequence[RunSpec], out: Path, comma
     ref_returns = {p: float(np.mean([x for ref in refs if ref.policy == p for x in ref.returns]))
                    for p in POLICIES}
     _save_png(plot_curves(curve, ring, ref_returns, steps), paths["curves.png"])
-    files = [p for name, p in paths.items() if name != "landscape.png"]
+    files = [p for name, p in paths.items() if name != "landscape.png"] + extra_files
     figure_rows = _landscape_figure_rows(runs, lands, geometry)
     if figure_rows:
         _save_png(plot_landscape(figure_rows, geometry), paths["landscape.png"])

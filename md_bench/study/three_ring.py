@@ -59,9 +59,13 @@ class StudyBudget:
         """The ``key=value`` overrides every run of this budget is resolved with."""
         return [f"env.obs={self.obs}", f"run.steps={self.steps}", *self.run_settings]
 
+    def setting(self, key: str, default: object = None) -> object:
+        """The value (text) this budget gives ``key``, or ``default`` where it sets none."""
+        found = [item.split("=", 1)[1] for item in self.overrides() if item.split("=", 1)[0] == key]
+        return found[-1] if found else default
+
 
 _QUIET = ("run.progress=false", "run.tensorboard=false")
-
 BUDGETS: dict[str, StudyBudget] = {
     budget.name: budget
     for budget in (
@@ -92,6 +96,19 @@ BUDGETS: dict[str, StudyBudget] = {
                 "run.train_ratio=40", "run.eval_every=5000", "run.eval_episodes=2",
                 "run.checkpoint_every=5000", "run.log_every=50", "run.starts_every=250", *_QUIET,
             ),
+            jobs=2,
+        ),
+        StudyBudget(
+            name="mech",
+            description="the mechanism experiment (issue 25; preset three-ring-mech, docs/study.md): 30,000 "
+            "env steps (60 episodes) of state observations, tiny networks, batch 16 x 32, train ratio 128 "
+            "(7,250 updates), the dmc-proprio-cpu learning rates, the mode policy evaluated every 1,000 env "
+            "steps from 8 fixed start angles",
+            preset="three-ring-mech",
+            obs="state",
+            steps=30_000,
+            seeds=10,
+            run_settings=("run.starts_every=500",),
             jobs=2,
         ),
         StudyBudget(

@@ -39,6 +39,10 @@ class EnvConfig:
     obs: str = ""  # observation type: pixels | proprio (DMC) | state (Three-Ring); '' = the task's default
     num_envs: int = 1  # environments stepped in lockstep by one policy call (V3-23 DMC used 4)
     eval_seed_offset: int = 10_000  # evaluation envs are seeded from seed + this offset
+    #: Three-Ring: fixed start angles [deg] of the evaluation episodes (episode k starts at angle k mod n;
+    #: one evaluation of n episodes sees every start once); () = the env's random starts. Its episodes'
+    #: ring figures go to eval_episodes.jsonl (the study's reliable reach, docs/study.md).
+    eval_angles: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -286,11 +290,12 @@ def make_config(algo: str, preset: str, task: str) -> ExperimentConfig:
 
 
 def _cpu_preset_sized_for(config_cls: type) -> bool:
-    """A CPU preset's schedule and learning rates were sized for DreamerV3 and Mind Dreamer (and variants)."""
+    """A CPU preset's schedule and rates were sized for DreamerV3, Mind Dreamer and their variants/arms."""
     from md_bench.agents.dreamerv3 import DreamerV3Config
     from md_bench.agents.mind_dreamer import MindDreamerConfig
+    from md_bench.agents.oracle_starts import DreamerV3StartsConfig
 
-    return config_cls is DreamerV3Config or issubclass(config_cls, MindDreamerConfig)
+    return config_cls is DreamerV3Config or issubclass(config_cls, (MindDreamerConfig, DreamerV3StartsConfig))
 
 
 def suite_preset(suite: str | None) -> str | None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["CPU_PRESETS", "SUITE_PRESETS", "CpuPreset"]
+__all__ = ["CPU_PRESETS", "MECH_EVAL_ANGLES", "SUITE_PRESETS", "THREE_RING_MECH", "CpuPreset"]
 
 
 @dataclass(frozen=True)
@@ -84,7 +84,44 @@ DMC_PROPRIO_CPU = CpuPreset(
     "learning rates on tiny networks (not yet run: no measured time or learning)",
 )
 
-CPU_PRESETS: dict[str, CpuPreset] = {DMC_PROPRIO_CPU.name: DMC_PROPRIO_CPU}
+#: Evaluation starts [deg] of three-ring-mech: 8 angles, none on a gateway (22.5 / 202.5) or an axis.
+MECH_EVAL_ANGLES = (10.0, 55.0, 100.0, 145.0, 190.0, 235.0, 280.0, 325.0)
+
+THREE_RING_MECH = CpuPreset(
+    name="three-ring-mech",
+    suite="three-ring-mech",
+    agent_preset="tiny",
+    obs="state",
+    run_settings=(
+        "run.device=cpu",
+        "run.steps=30000",
+        "run.eval_every=1000",
+        "run.eval_episodes=8",
+        f"env.eval_angles={','.join(f'{a:g}' for a in MECH_EVAL_ANGLES)}",
+        "run.checkpoint_every=5000",
+        "run.log_every=100",
+        "run.progress=false",
+        "run.tensorboard=false",
+    ),
+    settings=(
+        "replay.batch_size=16",
+        "replay.batch_length=32",
+        "run.train_ratio=128",
+        "run.prefill=1000",
+        "run.pretrain=0",
+        f"agent.world_model.optim.lr={_WM_LR}",
+        f"agent.actor_critic.actor_optim.lr={_AC_LR}",
+        f"agent.actor_critic.critic_optim.lr={_AC_LR}",
+    ),
+    md_settings=DMC_PROPRIO_CPU.md_settings,
+    note="Three-Ring mechanism experiment (docs/study.md, issue 25): state obs, tiny networks, the "
+    "dmc-proprio-cpu schedule and learning rates, prefill 1000 (2 episodes), fixed-start evaluations "
+    "every 1k",
+    own_note="Three-Ring mechanism experiment, this algo at its own reference schedule and learning rates on "
+    "tiny networks (not sized for it)",
+)
+
+CPU_PRESETS: dict[str, CpuPreset] = {p.name: p for p in (DMC_PROPRIO_CPU, THREE_RING_MECH)}
 
 #: The preset a sweep over a suite uses when no --preset is given.
 SUITE_PRESETS: dict[str, str] = {preset.suite: preset.name for preset in CPU_PRESETS.values()}

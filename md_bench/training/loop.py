@@ -8,6 +8,7 @@ number of updates is exact across resumes.
 
 from __future__ import annotations
 
+import math
 import os
 import platform
 import random
@@ -185,6 +186,11 @@ class _Trainer:
             directory=run.replay,
             slack=self.replay_slack(),
         )
+        if hasattr(self.agent, "bind_env"):  # agents that read the env itself (the oracle arms' geometry)
+            self.agent.bind_env(probe)
+        favour = getattr(self.agent, "replay_favour", None)  # the oracle arms' gateway windows
+        if favour is not None:
+            self.replay.favour(*favour)
         self.act_space.seed(seed)
         self.metric_sums: dict[str, list[torch.Tensor]] = {}
         self.meta: dict[str, Any] = {}
@@ -386,6 +392,7 @@ class _Trainer:
             seed=eval_seed(cfg.run.seed, cfg.env.eval_seed_offset, c.resumes, c.env_steps),
             device=self.device,
             record=1 if video else 0,
+            reset_options=[{"angle": math.radians(a)} for a in cfg.env.eval_angles] or None,
         )
         c.evaluations += 1
         c.last_eval, c.last_eval_step = float(np.mean(result.returns)), c.env_steps
@@ -398,6 +405,10 @@ class _Trainer:
                 "seed": result.seed,
             }
         )
+        episodes = zip(result.returns, result.lengths, result.stats, strict=True)
+        for k, (ret, length, stats) in enumerate(episodes):
+            self.logs["eval_episodes.jsonl"].write({"step": c.env_steps, "episode": k, "return": ret,
+                                                    "length": length, **stats})
         self.scalar("eval/return", c.last_eval)
         if video and result.frames:
             self.video("eval/video", f"eval_{c.env_steps:010d}", np.stack(result.frames), self.fps)

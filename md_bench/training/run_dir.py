@@ -69,6 +69,7 @@ LOGS: dict[str, tuple[str, ...] | None] = {
     "scores.csv": ("step", "return", "length"),
     "metrics.jsonl": None,
     "episodes.jsonl": None,  # one row per training episode: step, return, length and the env's episode_stats
+    "eval_episodes.jsonl": None,  # one row per evaluation episode: step, episode, return, length, its stats
 }
 CHECKPOINT_FILES = ("agent.pt", "rng.pt", "state.json")
 LOCK_FILE, LOCK_INFO, LAUNCH_LOG = "lock", "lock.json", "launch.log"

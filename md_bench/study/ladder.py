@@ -1,0 +1,164 @@
+"""The oracle ladder table: each arm against DreamerV3 on the same seeds, by reliable reach and more.
+
+Issue 25's experiment compares arms that share env starts and prefill seed by seed (seed k of every algo
+is paired), so every statistic here is paired (``paired.compare``): the median of per-seed log-ratios of
+DreamerV3's time over the arm's (> 1: the arm is faster), a bootstrap over seeds that keeps pairs together,
+a Wilcoxon signed-rank p-value, censoring counts and bounds, Kaplan-Meier medians and restricted means.
+
+Metrics per run (docs/study.md, "Reliable reach and paired statistics"):
+
+- **reliable reach** of ring 2 and ring 3 (primary): the first evaluation step from which every
+  evaluation has at least 80% of its fixed-start episodes reaching the ring within 500 steps
+  (``reach.reliable_reach``; env steps, prefill included, since no evaluation precedes the prefill's end);
+- the area under the evaluation-return curve (a mean return; paired difference to DreamerV3);
+- first hitting time by the training policy, on the post-prefill clock (secondary; luck-prone).
+
+Nothing here imports torch.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from md_bench.study.paired import Time, compare, paired_cells
+from md_bench.study.power import log_ratio_sd, power_rows
+from md_bench.study.reach import post_prefill_hits, reliable_reach, return_auc
+from md_bench.study.rundata import RunData, read_eval_episodes
+
+__all__ = ["LADDER_COLUMNS", "RUN_COLUMNS", "ladder_tables", "ladder_markdown", "run_metrics"]
+
+RUN_COLUMNS = ("algo", "seed", "reach2", "reach2_censored", "reach3", "reach3_censored", "auc",
+               "hit2_post", "hit2_censored", "hit3_post", "hit3_censored", "evaluations")
+LADDER_COLUMNS = ("metric", "arm", "runs", "pairs", "censored", "median_ratio", "wilcoxon_p", "km_median",
+                  "rmst", "rmst_difference", "sd_log_ratio", "power_2x", "power_4.2x", "seeds_80_2x",
+                  "seeds_80_4.2x")
+#: The metrics compared as times (smaller is better), with how a run's time is read.
+TIME_METRICS = ("reach2", "reach3", "hit2", "hit3")
+
+
+def run_metrics(run: RunData, prefill: int) -> dict[str, Any] | None:
+    """One run's reliable reaches, return area and post-prefill hits; None without evaluation episodes."""
+    evals = read_eval_episodes(run.path / "eval_episodes.jsonl")
+    if evals.empty:
+        return None
+    row: dict[str, Any] = {"algo": run.algo, "seed": run.seed}
+    for ring in (2, 3):
+        reach = reliable_reach(evals, ring)
+        row[f"reach{ring}"] = reach.step if reach.step is not None else reach.last_step
+        row[f"reach{ring}_censored"] = reach.censored
+    row["auc"] = return_auc(evals)
+    hits = post_prefill_hits(run.episodes, prefill, run.budget)
+    for ring in (2, 3):
+        row[f"hit{ring}_post"], row[f"hit{ring}_censored"] = int(hits[ring].value), hits[ring].censored
+    row["evaluations"] = int(evals["step"].nunique())
+    return row
+
+
+def _times(frame: pd.DataFrame, metric: str) -> dict[int, Time]:
+    value, censored = (f"{metric}_post", f"{metric}_censored") if metric.startswith("hit") else (
+        metric, f"{metric}_censored")
+    return {int(r["seed"]): Time(float(r[value]), bool(r[censored])) for _, r in frame.iterrows()}
+
+
+def ladder_tables(runs: Sequence[RunData], prefill: int, budget: int, reference: str = "dreamerv3",
+                  n_boot: int = 10_000, seed: int = 0) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(per-run metrics, ladder rows) over the done runs that have evaluation episodes.
+
+    The ladder has a row per (metric, arm) for every arm other than ``reference`` with at least one seed
+    paired with it; power is for the paired t-test on log-ratios at the observed spread (NaN under 2
+    untied pairs), as ``power.power_rows`` defines it.
+    """
+    rows = [m for m in (run_metrics(run, prefill) for run in runs) if m is not None]
+    per_run = pd.DataFrame(rows, columns=list(RUN_COLUMNS))
+    out = []
+    if per_run.empty or reference not in set(per_run["algo"]):
+        return per_run, pd.DataFrame(columns=list(LADDER_COLUMNS))
+    ref = per_run[per_run["algo"] == reference]
+    arms = [a for a in dict.fromkeys(per_run["algo"]) if a != reference]
+    for metric in TIME_METRICS:
+        horizon = float(budget - (prefill if metric.startswith("hit") else 0))
+        for arm in arms:
+            mine = per_run[per_run["algo"] == arm]
+            result = compare(_times(ref, metric), _times(mine, metric), horizon, n_boot=n_boot, seed=seed)
+            if not result.seeds:
+                continue
+            sd = log_ratio_sd(result)
+            power = {r["ratio"]: r for r in power_rows(sd, len(result.seeds))} if (
+                math.isfinite(sd) and sd > 0 and len(result.seeds) >= 2) else {}
+
+            def cell(ratio: float, key: str, power: dict = power) -> Any:
+                return power[ratio][key] if ratio in power else float("nan")
+
+            out.append({"metric": metric, "arm": arm, "runs": len(mine), **paired_cells(result),
+                        "sd_log_ratio": sd, "power_2x": cell(2.0, "power_t"),
+                        "power_4.2x": cell(4.2, "power_t"), "seeds_80_2x": cell(2.0, "seeds_for_target"),
+                        "seeds_80_4.2x": cell(4.2, "seeds_for_target")})
+    for arm in arms:  # the return area: a paired difference of means (arm - reference), no censoring
+        mine = per_run[per_run["algo"] == arm].set_index("seed")["auc"]
+        base = ref.set_index("seed")["auc"]
+        seeds = sorted(set(mine.index) & set(base.index))
+        if not seeds:
+            continue
+        diff = np.array([mine[s] - base[s] for s in seeds])
+        draws = np.random.default_rng(seed).integers(0, len(diff), (n_boot, len(diff)))
+        boots = diff[draws].mean(1)
+        lo, hi = np.percentile(boots, [2.5, 97.5])
+        out.append({"metric": "auc", "arm": arm, "runs": len(mine), "pairs": str(len(seeds)),
+                    "median_ratio": f"{diff.mean():+.1f} [{lo:+.1f}, {hi:+.1f}] (mean difference)",
+                    "censored": "-", "wilcoxon_p": "-", "km_median": "-", "rmst": "-",
+                    "rmst_difference": "-"})
+    return per_run, pd.DataFrame(out, columns=list(LADDER_COLUMNS))
+
+
+_METRIC_NAMES = {"reach2": "reliable reach, ring 2", "reach3": "reliable reach, ring 3",
+                 "hit2": "first hit of ring 2 after the prefill (training)",
+                 "hit3": "first hit of ring 3 after the prefill (training)", "auc": "evaluation-return area"}
+
+
+def _num(value: Any, digits: int = 2) -> str:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return str(value)
+    return "n/a" if not math.isfinite(v) else f"{v:.{digits}f}"
+
+
+def ladder_markdown(per_run: pd.DataFrame, table: pd.DataFrame, reference: str, budget: int,
+                    prefill: int) -> list[str]:
+    """The ladder as markdown lines: per metric, each arm's paired ratio to ``reference`` and power."""
+    if table.empty:
+        return []
+    lines = ["## The oracle ladder (paired by seed)", "",
+             f"Each arm against `{reference}` on the seeds both have: median over seeds of "
+             f"t_{reference} / t_arm (> 1: the arm is faster) with a 95% bootstrap interval that keeps pairs "
+             "together, the two-sided Wilcoxon signed-rank p, censoring (a censored time is a bound; >= / <= "
+             "mark the cells a censored pair can move), Kaplan-Meier medians and restricted mean times up to "
+             f"the budget ({budget:,} env steps; first hits: {budget - prefill:,} after the {prefill:,}-step "
+             "prefill). Power: a paired t-test on the log-ratios at their observed sd.", ""]
+    for metric in (*TIME_METRICS, "auc"):
+        rows = table[table["metric"] == metric]
+        if rows.empty:
+            continue
+        lines += [f"### {_METRIC_NAMES[metric]}", ""]
+        if metric == "auc":
+            lines += ["| arm | pairs | arm - reference: mean [95% CI] |", "|---|---|---|"]
+            lines += [f"| {r.arm} | {r.pairs} | {r.median_ratio} |" for r in rows.itertuples()]
+        else:
+            lines += ["| arm | pairs | censored | median ratio [95% CI] | Wilcoxon p | KM median | "
+                      "restricted mean | restricted difference | power 2x / 4.2x | seeds for 80%: 2x / 4.2x "
+                      "|",
+                      "|---|---|---|---|---|---|---|---|---|---|"]
+            for r in table[table["metric"] == metric].to_dict("records"):
+                power = f"{_num(r['power_2x'])} / {_num(r['power_4.2x'])}"
+                need = f"{_num(r['seeds_80_2x'], 0)} / {_num(r['seeds_80_4.2x'], 0)}"
+                lines.append(f"| {r['arm']} | {r['pairs']} | {r['censored']} | {r['median_ratio']} | "
+                             f"{r['wilcoxon_p']} | {r['km_median']} | {r['rmst']} | {r['rmst_difference']} | "
+                             f"{power} | {need} |")
+        lines.append("")
+    return lines
+

@@ -1,0 +1,58 @@
+"""The ladder table from hand-made evaluation logs: reaches, paired ratios, censoring, return area."""
+
+import json
+
+import pandas as pd
+
+from md_bench.study.ladder import ladder_markdown, ladder_tables
+from md_bench.study.rundata import RunData
+
+BUDGET, EPISODES = 8000, 4
+
+
+def _run(tmp_path, algo, seed, reach_from, ret):
+    """A done run whose evaluations (every 1k) reach ring 2 in every episode from ``reach_from`` on."""
+    path = tmp_path / algo / f"seed_{seed}"
+    path.mkdir(parents=True)
+    rows = []
+    for step in range(1000, BUDGET + 1, 1000):
+        for k in range(EPISODES):
+            hit = reach_from is not None and step >= reach_from
+            rows.append({"step": step, "episode": k, "return": ret, "length": 500,
+                         "ring_max": 2 if hit else 1, "ring2_step": 100 if hit else -1, "ring3_step": -1})
+    (path / "eval_episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    episodes = pd.DataFrame({"step": [500, 1000, 1500], "length": [500] * 3, "return": [50.0] * 3,
+                             "ring_max": [1, 1, 2], "ring2_step": [-1, -1, 200], "ring3_step": [-1] * 3})
+    return RunData(algo, seed, path, "done", BUDGET, BUDGET, episodes, pd.DataFrame(), ())
+
+
+def test_reaches_ratios_and_censoring_by_hand(tmp_path):
+    runs = [_run(tmp_path, "dreamerv3", 0, 4000, 50.0), _run(tmp_path, "dreamerv3", 1, 6000, 50.0),
+            _run(tmp_path, "dreamerv3", 2, None, 50.0), _run(tmp_path, "arm", 0, 2000, 100.0),
+            _run(tmp_path, "arm", 1, 3000, 100.0), _run(tmp_path, "arm", 2, 4000, 100.0)]
+    per_run, table = ladder_tables(runs, prefill=1000, budget=BUDGET, n_boot=500)
+    reach = per_run.set_index(["algo", "seed"])
+    assert reach.loc[("dreamerv3", 0), "reach2"] == 4000
+    assert not reach.loc[("dreamerv3", 0), "reach2_censored"]
+    assert reach.loc[("dreamerv3", 2), "reach2"] == BUDGET and reach.loc[("dreamerv3", 2), "reach2_censored"]
+    assert reach.loc[("arm", 1), "auc"] == 100.0
+    # first hits after the 1,000-step prefill: the third episode hits ring 2 at step 1000 + 200
+    assert reach.loc[("arm", 0), "hit2_post"] == 200 and not reach.loc[("arm", 0), "hit2_censored"]
+    row = table[(table["metric"] == "reach2") & (table["arm"] == "arm")].iloc[0]
+    # per-seed ratios 4000/2000, 6000/3000 and >= 8000/4000: the median is exactly 2 whatever the bound
+    assert row["median_ratio"].startswith("2.00x") and row["pairs"] == "3"
+    assert row["censored"] == "ref 1, arm 0 (both 0)"
+    ring3 = table[(table["metric"] == "reach3") & (table["arm"] == "arm")].iloc[0]
+    assert ring3["censored"] == "ref 3, arm 3 (both 3)" and ring3["median_ratio"].startswith("1.00x")
+    auc = table[table["metric"] == "auc"].iloc[0]
+    assert auc["median_ratio"].startswith("+50.0 [+50.0, +50.0]")
+    text = "\n".join(ladder_markdown(per_run, table, "dreamerv3", BUDGET, 1000))
+    assert "### reliable reach, ring 2" in text and "| arm | 3 | ref 1, arm 0 (both 0) | 2.00x" in text
+
+
+def test_runs_without_evaluation_episodes_give_no_ladder(tmp_path):
+    run = _run(tmp_path, "dreamerv3", 0, 4000, 50.0)
+    (run.path / "eval_episodes.jsonl").unlink()
+    per_run, table = ladder_tables([run], prefill=1000, budget=BUDGET)
+    assert per_run.empty and table.empty
+    assert ladder_markdown(per_run, table, "dreamerv3", BUDGET, 1000) == []
