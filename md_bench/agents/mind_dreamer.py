@@ -109,7 +109,7 @@ class MDConfig:
     norm_decay: float = 0.99  # score_norm running_std: EMA decay of the replay negatives' Psi moments
     cycle_check: str = "posterior"  # "prior": cycle term + KL[Enc(Dec(s')) || p(z | h')] above free bits
     gen_warmup: int = 0  # updates over which the generated share ramps linearly from 0 to gen_fraction
-    ruf_boot: str = "plain"  # "fixed_point": U starts at mean(I) / (1 - gamma^2), the epistemic head at I
+    ruf_boot: str = "plain"  # "fixed_point": U starts at mean(I) / (1 - gamma^2); "fixed_level": held there
     epistemic_source: str = "kl"  # I: "kl" (RSSM KL; a head supplies it in imagination) or "ensemble"
     ensemble: EnsembleConfig = field(default_factory=_md_ensemble)  # one-step models (ensemble I only)
     elite_rescore: bool = False  # re-score the elite pool with today's Psi (each entry's own anchor)
@@ -119,7 +119,7 @@ class MDConfig:
 
 _CHOICES = {"contrast": ("infonce", "hinge"), "score_norm": ("none", "replay_std", "running_std"),
             "generator.mode": GENERATOR_MODES, "psi_source": ("slow", "online"),
-            "cycle_check": ("posterior", "prior"), "ruf_boot": ("plain", "fixed_point"),
+            "cycle_check": ("posterior", "prior"), "ruf_boot": ("plain", "fixed_point", "fixed_level"),
             "epistemic_source": ("kl", "ensemble"), "start_from": ("generated", "cycle"),
             "ensemble.target": ("stoch", "deter", "feat"), "ensemble.disagreement": DISAGREEMENTS,
             "ensemble.norm": ("none", "layer"), "ensemble.act": ("elu", "silu")}
@@ -204,7 +204,7 @@ GUARDED: dict[str, Any] = {
     "score_norm": "replay_std",  # Psi / T in InfoNCE on a fixed scale, whatever the return scale
     "cycle_check": "prior",  # h' checked too: the world model's prior at h' must agree with Enc(Dec(s'))
     "gen_warmup": 500,  # no generated starts before the model and the relays mean anything
-    "ruf_boot": "fixed_point",  # U starts where the gap j cancels from the RUF target
+    "ruf_boot": "fixed_level",  # U's level held where the gap j cancels from the RUF target
     "elite_rescore": True,  # hard negatives ranked by today's Psi
     "start_from": "cycle",  # imagination starts from posterior features of s' (Algorithm 1, line 13)
 }
@@ -597,6 +597,8 @@ class MindDreamer(DreamerV3):
                 continue
             with torch.no_grad():
                 boot = slow(feat).pred().float()
+                if name == "ruf" and md.ruf_boot == "fixed_level":
+                    boot, metrics["md/ruf_level"] = self._fixed_level(boot, signal, flags[0])
                 ret, valid = relay_targets(signal, boot, *flags, b, t, j, discount)
             term = (net(anchor, target).loss(ret) * valid).sum() / valid.sum().clamp(min=1)
             metrics[f"loss/{name}"] = term.detach()
@@ -624,6 +626,18 @@ class MindDreamer(DreamerV3):
             out["guard/cycle_err_ratio"] = out["md/cycle_err_generated"] / out["md/cycle_err_imagined"].clamp(
                 min=1e-12)
         return out
+
+    def _fixed_level(self, boot: torch.Tensor, shock: torch.Tensor,
+                     is_first: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """U's bootstrap values [B, T] moved so that their batch mean is mean(I) / (1 - gamma^2); the level.
+
+        U keeps its differences between states; only its level is replaced by the fixed point of this
+        batch's mean shock (non-first rows), so a constant shock gives the same RUF target at every gap j
+        however far U itself has converged (``fixed_point`` sets the level once, and the shock moves on).
+        """
+        keep = ~is_first.bool()
+        level = shock.float()[keep].mean() / (1.0 - self.ac.cfg.discount ** 2)
+        return boot - boot.mean() + level, level
 
     # --- state ------------------------------------------------------------------------------------------
 

@@ -242,7 +242,7 @@ def test_prior_cycle_check_adds_the_h_term_above_free_bits():
     prior = md_module.OneHotCategorical(prior_logits, unimix=rssm.cfg.unimix, event_ndims=1)
     by_hand = posterior.dist().kl(prior)  # free bits 0: the whole KL[Enc(Dec(s')) || p(z | h')]
     torch.testing.assert_close(cycle_prior - cycle_post, by_hand)
-    assert float(by_hand.min()) > 0.0
+    assert float(by_hand.detach().min()) > 0.0
     (grad,) = torch.autograd.grad(by_hand.sum(), state.deter)
     assert float(grad.abs().sum()) > 0.0  # the added term has a gradient on h'
     (_, cycle_free), _, _ = terms["prior", 1e3]  # below free bits the h' check costs nothing
@@ -300,6 +300,33 @@ def test_fixed_point_bootstrap_takes_the_gap_out_of_the_ruf_target():
     torch.testing.assert_close(plain, level * (1 - 0.81 ** j.float()))
     assert float(gap_share(plain, j, valid)) == pytest.approx(1.0)
     assert float(plain.max() - plain.min()) > 0.5 * level > 100 * float(target.max() - target.min())
+
+
+def test_fixed_level_holds_the_bootstrap_at_the_fixed_point(monkeypatch):
+    agent = make_md(**{"md.ruf_boot": "fixed_level", "actor_critic.discount": 0.9})
+    shock = torch.full((2, 8), 0.85)
+    is_first = torch.zeros(2, 8, dtype=torch.bool)
+    is_first[:, 0] = True
+    shock[is_first] = 50.0  # not a transition's shock: left out of the level
+    u = torch.arange(16.0).reshape(2, 8)  # U far from its fixed point, varying between states
+    boot, level = agent._fixed_level(u, shock, is_first)
+    assert float(level) == pytest.approx(0.85 / 0.19)
+    torch.testing.assert_close(boot - boot.mean(), u - u.mean())  # U's differences between states kept
+    assert float(boot.mean()) == pytest.approx(0.85 / 0.19)
+    b, t, j = torch.zeros(7, dtype=torch.long), torch.zeros(7, dtype=torch.long), torch.arange(1, 8)
+    flags = torch.zeros_like(is_first), torch.zeros_like(is_first)
+    const, _ = agent._fixed_level(torch.full((2, 8), 5.0), shock, is_first)  # a constant, wrong U level
+    target, _ = relay_targets(torch.full((2, 8), 0.85), const, *flags, b, t, j, 0.81)
+    torch.testing.assert_close(target, torch.full_like(target, 0.85 / 0.19))  # the same at every gap j
+    seen = []
+    real = md_module.relay_targets
+    monkeypatch.setattr(md_module, "relay_targets", lambda signal, boot, *a: seen.append(boot) or real(
+        signal, boot, *a))
+    batch = random_batch(VECTOR, BOX)
+    metrics = agent.update(batch)
+    rvf_boot, ruf_boot = seen
+    assert float(ruf_boot.mean()) == pytest.approx(float(metrics["md/ruf_level"]), rel=1e-5)
+    assert float(rvf_boot.abs().max()) < 1e-3  # the RVF's bootstrap (slow V, still ~0) is untouched
 
 
 def test_fixed_point_init_runs_once_at_the_first_update(monkeypatch):
