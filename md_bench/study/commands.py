@@ -58,6 +58,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--boot", type=int, default=10_000, metavar="N",
                    help="bootstrap resamples (default 10000)")
     p.set_defaults(func=run_three_ring)
+    from md_bench.study.precondition_command import register_precondition
+
+    register_precondition(which)
     from md_bench.study.frozen_command import register_frozen
 
     register_frozen(which)
