@@ -103,16 +103,10 @@ THREE_RING_MECH = CpuPreset(
         "run.progress=false",
         "run.tensorboard=false",
     ),
-    settings=(
-        "replay.batch_size=16",
-        "replay.batch_length=32",
-        "run.train_ratio=128",
-        "run.prefill=1000",
-        "run.pretrain=0",
-        f"agent.world_model.optim.lr={_WM_LR}",
-        f"agent.actor_critic.actor_optim.lr={_AC_LR}",
-        f"agent.actor_critic.critic_optim.lr={_AC_LR}",
-    ),
+    # dmc-proprio-cpu's schedule and rates, with a prefill of two whole 500-step episodes: the post-prefill
+    # clock of first hits then starts on an episode boundary (md_bench/study/reach.py)
+    settings=(*(item for item in DMC_PROPRIO_CPU.settings if not item.startswith("run.prefill=")),
+              "run.prefill=1000"),
     md_settings=DMC_PROPRIO_CPU.md_settings,
     note="Three-Ring mechanism experiment (docs/study.md, issue 25): state obs, tiny networks, the "
     "dmc-proprio-cpu schedule and learning rates, prefill 1000 (2 episodes), fixed-start evaluations "

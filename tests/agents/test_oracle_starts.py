@@ -129,3 +129,16 @@ def test_pixel_observations_are_refused_in_one_line():
     with pytest.raises(UserError, match="--obs state"):
         agents.get("dreamerv3_oracle")[0](DreamerV3StartsConfig.preset("tiny"),
                                           gym.spaces.Box(0, 255, (64, 64, 3), np.uint8), ACT, "cpu")
+
+
+@pytest.mark.parametrize("algo", ["dreamerv3", "dreamerv3_oracle", "dreamerv3_coverage", "md"])
+def test_the_mech_preset_gives_every_arm_the_same_schedule_and_rates(algo):
+    from md_bench.training.config import make_config
+
+    cfg = make_config(algo, "three-ring-mech", "three_ring_medium")
+    assert (cfg.replay.batch_size, cfg.replay.batch_length, cfg.run.train_ratio, cfg.run.prefill) == (16, 32,
+                                                                                                      128, 1000)
+    assert cfg.agent.world_model.optim.lr == 6e-4 and cfg.agent.actor_critic.critic_optim.lr == 2e-4
+    assert cfg.env.obs == "state" and len(cfg.env.eval_angles) == cfg.run.eval_episodes == 8
+    if algo == "md":
+        assert cfg.agent.md.generator.optim.lr == 6e-4 and cfg.agent.md.relay_optim.lr == 2e-4
