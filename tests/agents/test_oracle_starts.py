@@ -136,8 +136,8 @@ def test_the_mech_preset_gives_every_arm_the_same_schedule_and_rates(algo):
     from md_bench.training.config import make_config
 
     cfg = make_config(algo, "three-ring-mech", "three_ring_medium")
-    assert (cfg.replay.batch_size, cfg.replay.batch_length, cfg.run.train_ratio, cfg.run.prefill) == (16, 32,
-                                                                                                      128, 1000)
+    schedule = (cfg.replay.batch_size, cfg.replay.batch_length, cfg.run.train_ratio, cfg.run.prefill)
+    assert schedule == (16, 32, 128, 1000)
     assert cfg.agent.world_model.optim.lr == 6e-4 and cfg.agent.actor_critic.critic_optim.lr == 2e-4
     assert cfg.env.obs == "state" and len(cfg.env.eval_angles) == cfg.run.eval_episodes == 8
     if algo == "md":
