@@ -241,6 +241,5 @@ def _os_error(error: OSError) -> str:
     return f"{error.filename}: {reason}" + (f" ({error.filename2})" if error.filename2 else "")
 
 
-
 if __name__ == "__main__":
     sys.exit(main())
