@@ -509,18 +509,17 @@ def run_seed(settings: FrozenSettings, seed: int, say: Callable[[str], Any]) -> 
         half = geometry.field_half_size
         episodes = replay_episodes(env, seed, settings.random_episodes, settings.expert_episodes)
         replay = _fill_replay(episodes, env, seed)
+        stream = {k: np.concatenate([ep[k] for ep in episodes]) for k in episodes[0]}
+        xy = stream["obs"][:, :2].astype(np.float64) * half
+        rings = geometry.ring_of(xy)
+        index = _pick_anchors(xy, stream["is_first"], settings.anchors, geometry)  # before any training
         cfg = agent_config(task)
         agent = MindDreamer(cfg.agent, env.observation_space, env.action_space, "cpu")
         say(f"frozen: seed {seed}: {len(replay)} replay rows; {settings.updates} offline updates")
         losses = train_offline(agent, replay, settings.updates, say)
         r2 = relay_r2(agent, replay, seed)
         agent.eval()
-        # every replay row as one stream cut into episodes, each observed from its start (precondition's)
-        stream = {k: np.concatenate([ep[k] for ep in episodes]) for k in episodes[0]}
-        post = _posteriors(agent, _episodes(stream))
-        xy = stream["obs"][:, :2].astype(np.float64) * half
-        rings = geometry.ring_of(xy)
-        index = _pick_anchors(xy, stream["is_first"], settings.anchors, geometry)
+        post = _posteriors(agent, _episodes(stream))  # each episode observed from its start (precondition's)
         anchors = post.map(lambda x: x[torch.as_tensor(index)])
         say(f"frozen: seed {seed}: G re-initialised; {settings.gen_steps} steps from {settings.anchors} "
             "ring-1 anchors, everything else frozen")

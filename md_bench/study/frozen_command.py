@@ -61,8 +61,6 @@ def _settings(args: argparse.Namespace) -> Any:
     if args.level not in LEVELS:
         raise UserError(f"unknown --level {args.level!r}; allowed: {', '.join(LEVELS)}")
     seeds = parse_seeds(args.seeds)
-    if len(set(seeds)) != len(seeds):
-        raise UserError(f"--seeds names a seed twice: {args.seeds!r}")
     limits = {"--updates": (args.updates, 10), "--gen-steps": (args.gen_steps, 1),
               "--random-episodes": (args.random_episodes, 0), "--expert-episodes": (args.expert_episodes, 0),
               "--episode-steps": (args.episode_steps, 1), "--anchors": (args.anchors, 1)}
@@ -107,7 +105,6 @@ def run_frozen(args: argparse.Namespace) -> int:
     check_output_dir(out, "--out")
     say = lambda line: print(line, flush=True)  # noqa: E731 - progress lines, off a terminal too
     if not args.analyse_only:
-        out.mkdir(parents=True, exist_ok=True)
         for seed in settings.seeds:
             start = time.monotonic()
             result = run_seed(settings, seed, say)
