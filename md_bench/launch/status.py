@@ -1,7 +1,9 @@
 """``md-bench status``: every run under a results directory, how far it got, and what state it is in.
 
 States: ``running`` (a live process holds its lock; its env steps are the latest logged step),
-``done``, ``failed`` (run.json says why), ``pending`` (planned by a sweep but not started, or started and
+``done``, ``failed`` (run.json says why), ``stopped`` (not finished, and only its small files are there:
+no checkpoint, no replay, e.g. a partial run committed to git; it cannot resume, ``--restart`` trains it
+again), ``pending`` (planned by a sweep but not started, or started and
 not finished with nobody holding it: the next sweep resumes it from its checkpoint), ``corrupt`` (run.json
 does not read, or is missing beside a run's logs or checkpoint, or it records a checkpoint that is not
 there; left out of the totals, and the command exits with code 2 after naming the file). Runs a sweep
@@ -22,7 +24,7 @@ from md_bench.training.run_dir import LOCK_FILE, LOGS, RESTART_PREFIX, RunDir
 
 __all__ = ["RunStatus", "collect_status", "format_status"]
 
-STATES = ("done", "running", "pending", "failed", "corrupt")
+STATES = ("done", "running", "pending", "stopped", "failed", "corrupt")
 _MARKERS = {"run.json", LOCK_FILE, *LOGS}
 _NOTE_WIDTH = 60
 
@@ -70,8 +72,8 @@ def _one(run_dir: Path, root: Path, planned: dict[str, Any] | None) -> RunStatus
         run.check_run_json()  # a run's logs or checkpoint without run.json: corrupt, as a rerun refuses it
         if run.exists():
             meta = run.read_meta()
-            if meta.get("status") != "done":  # a finished run needs no checkpoint (deleting it saves disk)
-                run.check_checkpoint(meta)
+            if meta.get("status") != "done" and not _small_files_only(run, meta):
+                run.check_checkpoint(meta)  # a finished run needs no checkpoint (deleting it saves disk)
     except DamagedFile as error:
         damage = error
     parts = run_dir.relative_to(root).parts
@@ -93,11 +95,27 @@ def _one(run_dir: Path, root: Path, planned: dict[str, Any] | None) -> RunStatus
         state, steps, note = "done", _int(meta.get("env_steps") or budget), ""
     elif status == "failed":
         state, steps, note = "failed", run.checkpoint_steps(), str(meta.get("error") or "")
+    elif _small_files_only(run, meta):
+        steps = max(run.last_logged_step(), eval_step, _int(meta.get("env_steps")))
+        state, note = "stopped", "small files only (no checkpoint, no replay): --restart trains it again"
     else:
         steps = run.checkpoint_steps()
         state, note = "pending", (f"resumes from {steps} env steps" if meta else "not started")
     names = [str(info.get(k, "?")) for k in ("suite", "algo", "task")]
     return RunStatus(*names, seed, steps, budget, last_eval, state, note, error)
+
+
+def _small_files_only(run: RunDir, meta: dict[str, Any]) -> bool:
+    """An unfinished run with logs but neither checkpoint nor replay: a copy of its small files.
+
+    Git keeps those of partial runs too; it is not a damaged run, though a rerun still refuses it (there is
+    nothing to resume from).
+    """
+    if not meta or meta.get("status") in ("done", "failed"):
+        return False
+    replay = run.path / "replay"
+    return (not run.checkpoint.exists() and not run.checkpoint_old.exists()
+            and not (replay.exists() and any(replay.iterdir())))
 
 
 def _archived(path: Path, root: Path) -> bool:

@@ -73,6 +73,8 @@ def test_d4_corrupt_runs_are_marked_left_out_of_the_totals_and_named_on_stderr(t
     _run(truncated, "running", checkpoint=1454)
     (truncated.out / "run.json").write_text('{"algo": "probe", "sta')
     _run(lost, "running", env_steps=1454)  # run.json says 1454 steps were done; no checkpoint is there
+    (lost.out / "replay").mkdir()
+    (lost.out / "replay" / "stream0-000000000000-000000001454.npz").write_bytes(b"rows")  # but its replay is
     rows = collect_status(tmp_path)
     assert [(r.seed, r.state) for r in rows] == [(0, "done"), (1, "corrupt"), (2, "corrupt")]
     assert rows[1].note.startswith("run.json: not readable JSON")
@@ -86,6 +88,17 @@ def test_d4_corrupt_runs_are_marked_left_out_of_the_totals_and_named_on_stderr(t
     assert err[0].startswith(f"md-bench: error: {truncated.out / 'run.json'}: not readable JSON (")
     assert err[1].startswith(f"md-bench: error: {lost.out / 'checkpoint'}: missing (and no whole "
                              "checkpoint.old), but run.json records a checkpoint at 1454 env steps; restore")
+
+
+def test_a_partial_run_with_its_small_files_only_is_stopped_not_corrupt(tmp_path, capsys):
+    # git keeps a partial run's logs and run.json, never its checkpoint or replay (results/dreamerv3/)
+    spec = expand(["probe"], ["three_ring"], [0], "tiny", ["run.steps=3000"], tmp_path)[0]
+    _run(spec, "running", env_steps=1454, evals=[(1000, 2.0)])
+    rows = collect_status(tmp_path)
+    assert [(r.seed, r.state, r.env_steps) for r in rows] == [(0, "stopped", 1454)]
+    assert rows[0].note.startswith("small files only (no checkpoint, no replay)")
+    assert sweep_main.main(["status", str(tmp_path)]) == 0
+    assert "totals: 1 runs: 1 stopped; env steps 1,454/3,000 (48%)" in capsys.readouterr().out
 
 
 def test_d7_a_running_run_shows_its_latest_logged_step(tmp_path):
