@@ -84,7 +84,15 @@ def test_smoke_budget_end_to_end(tmp_path, capsys, monkeypatch):
                  "--boot", "200", "--analyse-only"]) == 0
     assert "to start" not in capsys.readouterr().out
     csvs = sorted(p.relative_to(out) for p in out.rglob("*.csv"))
-    assert len(csvs) == 5  # hard/{hitting_times,summary,diagnostics,landscape}.csv and summary.csv
+    # hard/{hitting_times,summary,diagnostics,landscape,ladder,ladder_runs}.csv and summary.csv
+    assert len(csvs) == 7
+    def tables(path):  # the precondition and ladder rows of a summary.md
+        return [line for line in path.read_text().splitlines() if line.startswith(("| md", "| dreamerv3"))]
+
+    summary = (out / "hard" / "summary.md").read_text()
+    assert "## The precondition at each run's final checkpoint" in summary  # from precondition.json
+    assert ("## The oracle ladder (paired by seed)" in summary) == ("md" in algos)  # needs two arms
+    assert tables(out / "hard" / "summary.md") == tables(clone_out / "hard" / "summary.md")
     for name in csvs:
         assert (clone_out / name).read_bytes() == (out / name).read_bytes(), name
 
