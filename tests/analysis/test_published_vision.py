@@ -34,7 +34,7 @@ def _tables(root: Path, out: str) -> dict[Path, bytes]:
 @pytest.mark.skipif(not _commands(), reason=f"no {SCRIPT} in HEAD")
 def test_committed_vision_tables_rebuild_from_the_published_files(tmp_path, monkeypatch, capsys):
     checkout_head(PREFIX, tmp_path)
-    for name in FILES:
+    for name in (*FILES, "results/paper"):  # the paper's tables: the four-method comparison's first source
         checkout_head(name, tmp_path)
     monkeypatch.chdir(tmp_path)
     for argv in _commands():
