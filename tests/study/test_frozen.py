@@ -2,6 +2,8 @@
 
 import csv
 import math
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -181,3 +183,20 @@ def test_too_few_ring1_rows_for_the_anchors_is_one_line(tmp_path, capsys):
     assert len(err) == 1 and "fewer than --anchors 500" in err[0]
     assert not (tmp_path / "out").exists()  # refused before any training or file
 
+
+
+COMMITTED = Path(__file__).resolve().parents[2] / "results" / "three_ring" / "frozen" / "medium"
+
+
+@pytest.mark.skipif(not (COMMITTED / "frozen.csv").is_file(), reason="no committed frozen results")
+def test_analyse_only_rebuilds_the_committed_csv_byte_for_byte(tmp_path):
+    with open(COMMITTED / "frozen.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    for row in rows:
+        shutil.copy(COMMITTED / f"seed{row['seed']}.npz", tmp_path)
+    seeds = ",".join(row["seed"] for row in rows) + ","
+    argv = ["study", "frozen", "--level", rows[0]["level"], "--seeds", seeds, "--updates", rows[0]["updates"],
+            "--gen-steps", rows[0]["gen_steps"], "--out", str(tmp_path), "--analyse-only"]
+    assert main(argv) == 0
+    assert (tmp_path / "frozen.csv").read_bytes() == (COMMITTED / "frozen.csv").read_bytes()
+    assert "lies **" in (COMMITTED / "frozen.md").read_text()
