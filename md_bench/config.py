@@ -16,7 +16,7 @@ from typing import Any, TypeVar
 
 from md_bench.errors import UserError
 
-__all__ = ["apply_overrides", "diff", "flatten", "from_dict", "parse_value", "to_dict"]
+__all__ = ["apply_overrides", "diff", "flatten", "from_dict", "overlay", "parse_value", "to_dict"]
 
 T = TypeVar("T")
 _TRUE, _FALSE = {"true", "1", "yes", "on"}, {"false", "0", "no", "off"}
@@ -93,6 +93,20 @@ def from_dict(cls: type[T], data: Mapping[str, Any], prefix: str = "") -> T:
         )
     kwargs = {k: _coerce(v, types_[k], prefix + k) for k, v in data.items()}
     return cls(**kwargs)
+
+
+def overlay(base: Mapping[str, Any], top: Mapping[str, Any], keep_extra: bool = True) -> dict[str, Any]:
+    """``base`` with every value ``top`` has, nested sections merged key by key.
+
+    ``keep_extra``: keys only ``top`` has are kept (else dropped: e.g. keys a later version removed).
+    """
+    out = dict(base)
+    for key, value in top.items():
+        if key in out and isinstance(out[key], Mapping) and isinstance(value, Mapping):
+            out[key] = overlay(out[key], value, keep_extra)
+        elif key in out or keep_extra:
+            out[key] = value
+    return out
 
 
 def flatten(cfg: Any, prefix: str = "") -> dict[str, Any]:

@@ -9,8 +9,8 @@ import argparse
 import dataclasses
 import shlex
 from pathlib import Path
-from typing import Any
 
+from md_bench.config import overlay
 from md_bench.launch.commands import add_sweep_arguments, plan_sweep, run_sweep
 from md_bench.launch.plan import PlannedRun, RunSpec, expand
 from md_bench.launch.plugins import load_plugins
@@ -97,16 +97,6 @@ def sweep_command(request: SweepRequest) -> str:
     return shlex.join(args)
 
 
-def _overlay(current: dict[str, Any], saved: dict[str, Any]) -> dict[str, Any]:
-    """``current`` with the values ``saved`` has for the same keys (keys only one side has are ignored)."""
-    out = dict(current)
-    for key, value in saved.items():
-        if key in out:
-            out[key] = _overlay(out[key], value) if isinstance(out[key], dict) and isinstance(value, dict) \
-                else value
-    return out
-
-
 def finished(spec: RunSpec) -> bool:
     """Whether the run's run.json says done, e.g. a run whose small files were committed on another machine.
 
@@ -121,7 +111,8 @@ def finished(spec: RunSpec) -> bool:
     if meta.get("status") != "done":
         return False
     cfg = spec.config()
-    check_same_config(spec.out, _overlay(cfg.to_dict(), meta.get("config", {})), cfg, remedy="another --runs")
+    saved = overlay(cfg.to_dict(), meta.get("config", {}), keep_extra=False)
+    check_same_config(spec.out, saved, cfg, remedy="another --runs")
     return True
 
 

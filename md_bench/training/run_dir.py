@@ -392,7 +392,8 @@ def check_same_config(
 ) -> None:
     """Refuse to resume a run directory whose saved config differs from ``cfg`` (except RESUMABLE_KEYS).
 
-    Keys a run saved by an older version lacks count as their defaults (a field added since then).
+    Keys a run saved by an older version lacks count as their defaults in the run's own preset (a field
+    added since then: e.g. a network a preset sizes, which the saved run never built).
     ``agent.precision: auto`` counts as the precision the saved run started with (a run saves the resolved
     value, and resumes in it).
     """
@@ -409,11 +410,20 @@ def check_same_config(
 
 
 def _with_defaults(saved: dict[str, Any]) -> dict[str, Any]:
-    """The saved config with missing keys filled by their defaults (unchanged if it does not parse)."""
-    from md_bench.training.config import ExperimentConfig
+    """The saved config with missing keys filled by their preset's defaults (unchanged if it does not parse).
+
+    The preset's, not the dataclasses': a field added since the run was saved takes the value its preset
+    resolves today (``tiny`` sizes MD's ensemble to 1 layer where the class says 4).
+    """
+    from md_bench.config import overlay
+    from md_bench.training.config import ExperimentConfig, make_config
 
     try:
-        return ExperimentConfig.from_dict(saved).with_resolved_precision().to_dict()
+        base = make_config(saved["algo"], saved["preset"], saved["env"]["task"]).to_dict()
+    except (UserError, TypeError, KeyError):  # an algo or preset this version does not know
+        base = {}
+    try:
+        return ExperimentConfig.from_dict(overlay(base, saved)).with_resolved_precision().to_dict()
     except (UserError, TypeError, ValueError, AttributeError):
         return saved
 
