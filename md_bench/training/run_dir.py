@@ -6,6 +6,7 @@ Layout (``step`` is always env steps, i.e. frames after action repeat)::
                     (which file is the evaluation curve and which the training-episode curve)
     eval.csv        step,return,episodes,std,seed  (mode-policy evaluations; return is the mean)
     eval_checkpoint.csv  evaluations by ``md-bench eval`` (never truncated)
+    eval_episodes.jsonl  one row per evaluation episode (its return, length and the env's episode figures)
     videos/         evaluation and open-loop videos (run.video_every, run.openloop_every)
     wandb_id.txt    the W&B run id (only with --wandb)
     scores.csv      step,return,length        (every training episode)
