@@ -37,6 +37,7 @@ import numpy as np
 from md_bench.study.landscape import GATEWAY_RADIUS
 
 __all__ = [
+    "as_dict",
     "EXPERT_ANGLES_DEG",
     "PUSH_PASS",
     "PUSH_STEPS",
@@ -46,7 +47,6 @@ __all__ = [
     "RingMeans",
     "check_run",
     "cluster_ring_means",
-    "precondition_rows",
 ]
 
 #: Steps of the open-loop push: from rest on ring 1's centre line a full outward push at gateway 1->2
@@ -352,23 +352,21 @@ def _near_gateway(positions: np.ndarray, rings: np.ndarray, geometry: Any) -> np
     return (rings == 1) & (np.linalg.norm(positions - centre, axis=-1) <= GATEWAY_RADIUS)
 
 
-def precondition_rows(result: Precondition) -> list[dict[str, Any]]:
-    """Flat rows (one per head, source and ring) for a CSV; the verdict rows follow."""
-    rows = []
-    for head, table in (("reward", result.reward), ("value", result.value)):
-        for source, means in table.items():
-            for k in range(3):
-                rows.append({"run": result.run, "env_step": result.env_step, "head": head, "source": source,
-                             "ring": k + 1, "mean": means.mean[k], "lo": means.lo[k], "hi": means.hi[k],
-                             "rows": means.rows[k], "episodes": means.episodes[k]})
-    return rows
-
-
 def as_dict(result: Precondition) -> dict[str, Any]:
-    """Everything of a result as JSON-ready data (NaN kept as NaN)."""
+    """Everything of a result as strict JSON-ready data: lists for tuples, None for NaN (an empty ring)."""
     data = asdict(result)
     data["passed"] = result.passed
-    return data
+    return _strict(data)
+
+
+def _strict(value: Any) -> Any:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _strict(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_strict(v) for v in value]
+    return value
 
 
 def _cell(means: RingMeans, k: int) -> str:

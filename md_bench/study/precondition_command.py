@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 from typing import Any
 
-__all__ = ["register_precondition", "strict_json"]
+__all__ = ["register_precondition"]
 
 
 def register_precondition(which: Any) -> None:
@@ -54,17 +53,7 @@ def run_precondition(args: argparse.Namespace) -> int:
         passed = passed and result.passed
     if args.out is not None:
         write_atomic(args.out, "\n".join(blocks))
-        write_atomic(args.out.with_suffix(".json"), json.dumps(strict_json(data), indent=1) + "\n")
+        write_atomic(args.out.with_suffix(".json"), json.dumps(data, indent=1) + "\n")
         print(f"wrote {args.out} and {args.out.with_suffix('.json')}")
     return 0 if passed else 1
 
-
-def strict_json(value: Any) -> Any:
-    """NaN as None (and tuples as lists), so the JSON is strict."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: strict_json(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [strict_json(v) for v in value]
-    return value

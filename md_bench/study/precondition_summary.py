@@ -39,7 +39,6 @@ def precondition_of(run_dir: Path, env_steps: int) -> dict[str, Any] | None:
         return None
     from md_bench.atomic import write_atomic
     from md_bench.study.precondition import as_dict, check_run
-    from md_bench.study.precondition_command import strict_json
 
     try:
         result = check_run(Path(run_dir))
@@ -48,7 +47,7 @@ def precondition_of(run_dir: Path, env_steps: int) -> dict[str, Any] | None:
         return None
     if result is None or result.env_step != env_steps:
         return None
-    data = strict_json(as_dict(result))
+    data = as_dict(result)
     write_atomic(path, json.dumps(data, indent=1, sort_keys=True) + "\n")
     return data
 
