@@ -14,6 +14,9 @@ Rows:
 - s/update for the ``small`` and ``paper`` presets in fp32 and bf16 on a random 16 x 64 pixel batch
   (median of the timed updates, synchronised) with the peak GPU memory of that build; ``--cpu-only``
   times ``tiny`` on the CPU instead.
+- seed-batching ceiling (GPU only): s/update of ``tiny`` on 10 and 20 times the 16 x 32 pixel batch over
+  one batch's, i.e. N / (that ratio) = the most that training N seeds in one process could gain per seed
+  (issue 27; on this project's 2-core CPU it is about 1x, docs/backbone.md "Many seeds in one process").
 - DMC pixels: a short DreamerV3 run on cartpole_balance pixels through benchmarks/profile_run.py (its own
   process, MUJOCO_GL=egl and MUJOCO_EGL_DEVICE_ID set), giving env steps/s of stepping and rendering
   alone and of the whole run (updates included).
@@ -251,6 +254,17 @@ def main(argv: list[str] | None = None) -> None:
             detail = f"peak GPU memory {memory}; loss/world_model {r['loss']:.4g}"
             print(_row("s/update", f"{args.algo} {preset} {precision} {batch[0]}x{batch[1]}",
                        f"{r['seconds']:.3f} s", detail), flush=True)
+    if args.cpu_only:
+        skipped.append("seed-batching ceiling on CUDA")
+    else:  # issue 27: what N seeds in one process could gain here (benchmarks/bench_seed_batching.py)
+        one = seconds_per_update(args.algo, "tiny", "fp32", device, 16, 32, args.updates, 1, args.seed)
+        for n in (10, 20):
+            r = seconds_per_update(args.algo, "tiny", "fp32", device, 16 * n, 32, args.updates, 1, args.seed)
+            ratio = r["seconds"] / one["seconds"]
+            memory = "-" if r["peak_gib"] is None else f"{r['peak_gib']:.2f} GiB"
+            print(_row("seed-batching ceiling", f"{args.algo} tiny fp32 {16 * n}x32 vs 16x32 ({n} seeds)",
+                       f"{n / ratio:.2f}x", f"s/update {r['seconds']:.3f} vs {one['seconds']:.3f} "
+                       f"({ratio:.2f}x one seed's); peak GPU memory {memory}"), flush=True)
     d = dmc_pixels(device, args.cpu_only, egl)
     where = f"EGL device {egl}" if egl is not None else "EGL default device"
     if "error" in d:

@@ -85,6 +85,8 @@ def _start_run(args: argparse.Namespace) -> int:
     note = f" ({result.message})" if result.message else ""
     word = "stopped" if result.status == "running" else result.status
     print(f"{word}: {result.path} at {result.env_steps} env steps, last eval return {last}{note}")
+    for line in result.guard_notes:
+        print(f"md-bench: guard: {line}")
     if result.status == "done" and not result.message:
         _print_references(cfg, result.env_steps, result.last_eval)
     return EXIT_DONE if result.status == "done" else EXIT_STOPPED

@@ -159,6 +159,22 @@ def test_gpu_check_cpu_only_prints_its_table_and_what_it_skipped():
     assert 0 < rate["run"] < rate["env"]  # the whole run includes the env's time
     skipped = [line for line in lines if line.startswith("skipped (need a GPU): ")]
     assert len(skipped) == 1 and "agreement CPU vs cuda:0" in skipped[0] and "EGL on the GPU" in skipped[0]
+    assert "seed-batching ceiling on CUDA" in skipped[0]
+
+
+def test_bench_seed_batching_prints_the_ceiling_and_refuses_bad_input():
+    cmd = [sys.executable, str(BENCHMARKS / "bench_seed_batching.py"), "--settings", "three-ring-mech",
+           "--algos", "dreamerv3", "--seeds", "2", "--warmup", "0", "--reps", "1"]
+    out = subprocess.run(cmd, capture_output=True, text=True, env=_env(), timeout=600)
+    assert out.returncode == 0, out.stderr
+    rows = [line.split() for line in out.stdout.splitlines() if line.startswith("three-ring-mech")]
+    assert [r[2] for r in rows] == ["1", "2"]  # N = 1 is always the reference
+    one, two = rows
+    assert one[4] == "1.00x" and one[5] == "1.00x"  # x one seed, ceiling
+    ratio, ceiling = float(two[4].rstrip("x")), float(two[5].rstrip("x"))
+    assert ratio > 0 and abs(ceiling - 2 / ratio) < 0.01  # the ceiling is N over the time ratio
+    bad = subprocess.run(cmd[:2] + ["--settings", "mars"], capture_output=True, text=True, env=_env())
+    assert bad.returncode == 2 and "unknown setting 'mars'" in bad.stderr
 
 
 def test_bench_compile_eager_row_and_a_bad_part():

@@ -92,7 +92,7 @@ def _one(run_dir: Path, root: Path, planned: dict[str, Any] | None) -> RunStatus
         steps = max(run.last_logged_step(), eval_step, run.checkpoint_steps(), _int(meta.get("env_steps")))
         state, note = "running", f"on {found.describe()}"
     elif status == "done":
-        state, steps, note = "done", _int(meta.get("env_steps") or budget), ""
+        state, steps, note = "done", _int(meta.get("env_steps") or budget), _guard_note(meta)
     elif status == "failed":
         state, steps, note = "failed", run.checkpoint_steps(), str(meta.get("error") or "")
     elif _small_files_only(run, meta):
@@ -103,6 +103,14 @@ def _one(run_dir: Path, root: Path, planned: dict[str, Any] | None) -> RunStatus
         state, note = "pending", (f"resumes from {steps} env steps" if meta else "not started")
     names = [str(info.get(k, "?")) for k in ("suite", "algo", "task")]
     return RunStatus(*names, seed, steps, budget, last_eval, state, note, error)
+
+
+def _guard_note(meta: dict[str, Any]) -> str:
+    """A finished run's guard lines (run.json ``guard_notes``) shortened for the note column."""
+    notes = meta.get("guard_notes") or []
+    if not isinstance(notes, list) or not notes:
+        return ""
+    return "guard: " + "; ".join(str(n).split(":")[0] for n in notes)
 
 
 def _small_files_only(run: RunDir, meta: dict[str, Any]) -> bool:

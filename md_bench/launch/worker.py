@@ -107,6 +107,8 @@ def _train_held(args: argparse.Namespace, out: Path) -> int:
     note = f" ({result.message})" if result.message else ""
     print(f"{result.status}: {result.path} at {result.env_steps} env steps, last eval return {last}{note}",
           flush=True)
+    for line in result.guard_notes:
+        print(f"md-bench: guard: {line}", flush=True)
     return EXIT_DONE if result.status == "done" else EXIT_STOPPED
 
 

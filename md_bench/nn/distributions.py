@@ -373,7 +373,7 @@ class OneHotCategorical(Distribution):
         return self.log_probs
 
     def _straight_through(self, index: torch.Tensor) -> torch.Tensor:
-        one_hot = torch.zeros_like(self.probs).scatter_(-1, index.unsqueeze(-1), 1.0)
+        one_hot = torch.zeros_like(self.probs).scatter(-1, index.unsqueeze(-1), 1.0)  # not in place: vmap
         return one_hot + (self.probs - self.probs.detach())  # value: exactly one-hot; gradient: d probs
 
     def pred(self) -> torch.Tensor:
@@ -387,7 +387,7 @@ class OneHotCategorical(Distribution):
         probs = self.probs.detach()
         cdf = probs.cumsum(-1)
         u = torch.rand(*probs.shape[:-1], 1, device=probs.device, dtype=probs.dtype)
-        index = torch.searchsorted(cdf, u, right=True).squeeze(-1).clamp_(max=probs.shape[-1] - 1)
+        index = torch.searchsorted(cdf, u, right=True).squeeze(-1).clamp(max=probs.shape[-1] - 1)
         return self._straight_through(index)
 
     def log_prob(self, x: torch.Tensor) -> torch.Tensor:

@@ -1,7 +1,8 @@
 """A run's agent, rebuilt from its run.json and one of its checkpoints, for the study's offline analyses.
 
-The landscape and the precondition check both evaluate a trained agent away from its training loop; this
-is the one place that turns a run directory into that agent (torch is imported lazily, so the study's
+The landscape, the precondition check and the frozen-model study evaluate a trained agent away from its
+training loop; this is the one place that turns a run directory into that agent, and replay rows into its
+posterior states (torch is imported lazily, so the study's
 tables need no torch when every map is already saved).
 """
 
@@ -11,7 +12,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-__all__ = ["LoadedRun", "load_run_agent"]
+import numpy as np
+
+__all__ = ["LoadedRun", "load_run_agent", "posteriors_of", "replay_streams", "split_episodes"]
 
 
 @dataclass
@@ -51,3 +54,52 @@ def load_run_agent(run_dir: Path, checkpoint: Path | None = None) -> LoadedRun |
     agent.load_state_dict(ckpt["agent"])
     agent.eval()
     return LoadedRun(agent, cfg, env, ckpt["state"])
+
+
+def replay_streams(loaded: LoadedRun, run_dir: Path, who: str) -> list[dict[str, np.ndarray]]:
+    """The run's replay rows up to its checkpoint, one dict per env stream (empty streams left out).
+
+    ``who`` names the analysis in the UserError raised when the run kept no memory-store replay chunks.
+    """
+    from md_bench.errors import UserError
+    from md_bench.training.replay import read_rows
+
+    replay = loaded.state.get("replay", {})
+    counts = replay.get("counts")
+    if counts is None or replay.get("store", "memory") != "memory":
+        raise UserError(f"{run_dir}: {who} needs the replay chunk files (memory store)")
+    streams = [s for s in read_rows(Path(run_dir) / "replay", counts) if s]
+    if not streams:
+        raise UserError(f"{run_dir}/replay: no replay rows ({who} needs the run's replay chunks)")
+    return streams
+
+
+def split_episodes(rows: dict[str, np.ndarray]) -> list[dict[str, np.ndarray]]:
+    """A stream's rows cut at ``is_first`` into episodes (a partial first one included)."""
+    starts = [*np.flatnonzero(rows["is_first"]).tolist()]
+    if not starts or starts[0] != 0:
+        starts = [0, *starts]
+    bounds = [*starts, len(rows["is_first"])]
+    pairs = zip(bounds[:-1], bounds[1:], strict=True)
+    return [{k: v[a:b] for k, v in rows.items()} for a, b in pairs if b > a]
+
+
+def posteriors_of(agent: Any, episodes: list[dict[str, np.ndarray]]) -> Any:
+    """Posterior states of each episode (grouped by length into batches), concatenated in order."""
+    import torch
+
+    from md_bench.nn.rssm import LatentState
+
+    out: list[Any] = [None] * len(episodes)
+    by_length: dict[int, list[int]] = {}
+    for i, ep in enumerate(episodes):
+        by_length.setdefault(len(ep["reward"]), []).append(i)
+    with torch.no_grad():
+        for index in by_length.values():
+            batch = {k: torch.as_tensor(np.stack([episodes[i][k] for i in index])) for k in
+                     ("obs", "action", "is_first")}
+            batch["is_first"][:, 0] = True
+            post, _, _ = agent.wm.observe(batch)
+            for j, i in enumerate(index):
+                out[i] = post.map(lambda x, j=j: x[j])
+    return LatentState(*(torch.cat([getattr(p, name) for p in out]) for name in ("deter", "stoch", "logits")))

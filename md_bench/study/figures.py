@@ -312,7 +312,11 @@ def plot_landscape(rows: Sequence[tuple[str, Landscape, np.ndarray | None]],
         bar.set_label(f"{q} (one scale for every {q} panel)", fontsize=7)
         bar.ax.tick_params(labelsize=6)
         bar.ax.xaxis.set_major_locator(MaxNLocator(4))
-    fig.suptitle("Relay landscape over the rings (a ball at rest at each position; orange dots: generated "
+    sources = {land.source for _, land, _ in rows}
+    how = ("replay posteriors, mean per 0.1 m bin of true position" if sources == {"replay"} else
+           "a ball at rest at each position" if sources == {"held"} else
+           "replay posteriors per 0.1 m bin, or a ball at rest (see each run's source)")
+    fig.suptitle(f"Relay landscape over the rings ({how}; orange dots: generated "
                  "starts of the last snapshot; white stars: Psi's anchors)", fontsize=8)
     return fig
 

@@ -39,7 +39,16 @@ from typing import Any
 
 import numpy as np
 
-from md_bench.study.landscape import GATEWAY_RADIUS, Landscape, gateway_distance, landscape_rows, ring_mask
+from md_bench.study.landscape import (
+    BIN,
+    GATEWAY_RADIUS,
+    Landscape,
+    binned_map,
+    gateway_distance,
+    landscape_rows,
+    ring_mask,
+    ring_stats,
+)
 from md_envs.three_ring.geometry import RingGeometry
 
 __all__ = [
@@ -73,8 +82,6 @@ EPISODE_STEPS = 500
 ANCHORS = 64
 #: Noise draws of G per anchor when its outputs are decoded.
 DRAWS = 8
-#: Bin size [m] of the Psi map over the field.
-BIN = 0.1
 #: Batch of the offline updates (B x T), as dmc-proprio-cpu's.
 BATCH, LENGTH = 16, 32
 #: Replay batches whose hindsight pairs measure the relay networks' R^2.
@@ -405,44 +412,10 @@ def decode_fractions(decoded: np.ndarray, anchor_xy: np.ndarray, geometry: RingG
     return out
 
 
-def binned_map(values: np.ndarray, positions: np.ndarray, half: float,
-               size: float = BIN) -> tuple[np.ndarray, np.ndarray]:
-    """Mean of ``values`` [N] per ``size`` x ``size`` bin of ``positions`` [N, 2] over [-half, half]^2.
-
-    Returns (map [G, G] with row i at y bin i and NaN in bins without rows, bin centres [G]).
-    """
-    count = int(round(2 * half / size))
-    edges = np.linspace(-half, half, count + 1)
-    positions = np.asarray(positions, np.float64)
-    args = (positions[:, 1], positions[:, 0])
-    sums, _, _ = np.histogram2d(*args, bins=[edges, edges], weights=np.asarray(values, np.float64))
-    counts, _, _ = np.histogram2d(*args, bins=[edges, edges])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        values_map = np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
-    return values_map, 0.5 * (edges[:-1] + edges[1:])
-
-
 def ring_bin_means(psi_map: np.ndarray, xs: np.ndarray, geometry: RingGeometry) -> dict[str, float]:
-    """Per ring, the mean over its bins with rows (bin centre on the ring), their spread and contrast.
-
-    ``between_var``: the variance of the (up to) three ring means; ``ring_range``: their max - min;
-    ``ring_contrast``: that range over the std of all on-ring bins (0 when the rings do not differ).
-    """
-    x, y = np.meshgrid(xs, xs)
-    centres = np.stack([x, y], -1)
-    on = ring_mask(centres, geometry) & np.isfinite(psi_map)
-    rings = geometry.ring_of(centres)
-    means = [float(psi_map[on & (rings == k)].mean()) if (on & (rings == k)).any() else math.nan
-             for k in (1, 2, 3)]
-    finite = [m for m in means if math.isfinite(m)]
-    spread = float(np.std(psi_map[on])) if on.any() else 0.0
-    ring_range = max(finite) - min(finite) if finite else math.nan
-    out = {f"psi_ring_{k}": means[k - 1] for k in (1, 2, 3)}
-    out.update({f"bins_ring_{k}": int((on & (rings == k)).sum()) for k in (1, 2, 3)})
-    out.update(between_var=float(np.var(finite)) if finite else math.nan, ring_range=ring_range,
-               ring_contrast=ring_range / spread if spread > 0 else 0.0,
-               best_ring=int(np.nanargmax(means)) + 1 if finite else 0)
-    return out
+    """:func:`ring_stats` of a Psi map with its keys as the frozen tables name them (``psi_ring_k``)."""
+    stats = ring_stats(psi_map, xs, geometry)
+    return {(f"psi_{k}" if k in ("ring_1", "ring_2", "ring_3") else k): v for k, v in stats.items()}
 
 
 def classify_psi(row: dict[str, Any]) -> str:
@@ -498,7 +471,7 @@ def run_seed(settings: FrozenSettings, seed: int, say: Callable[[str], Any]) -> 
 
     import md_envs
     from md_bench.agents.mind_dreamer import MindDreamer
-    from md_bench.study.precondition import _episodes, _posteriors
+    from md_bench.study.checkpoints import posteriors_of, split_episodes
     from md_bench.study.three_ring import LEVELS
 
     torch.manual_seed(seed)
@@ -519,7 +492,7 @@ def run_seed(settings: FrozenSettings, seed: int, say: Callable[[str], Any]) -> 
         losses = train_offline(agent, replay, settings.updates, say)
         r2 = relay_r2(agent, replay, seed)
         agent.eval()
-        post = _posteriors(agent, _episodes(stream))  # each episode observed from its start (precondition's)
+        post = posteriors_of(agent, split_episodes(stream))  # each episode observed from its start
         anchors = post.map(lambda x: x[torch.as_tensor(index)])
         say(f"frozen: seed {seed}: G re-initialised; {settings.gen_steps} steps from {settings.anchors} "
             "ring-1 anchors, everything else frozen")

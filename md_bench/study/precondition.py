@@ -146,37 +146,6 @@ def cluster_ring_means(values: np.ndarray, rings: np.ndarray, episode: np.ndarra
                      tuple(int(c) for c in (counts > 0).sum(0)), diff(0, 1), diff(1, 2))  # type: ignore[arg-type]
 
 
-def _episodes(rows: dict[str, np.ndarray]) -> list[dict[str, np.ndarray]]:
-    """A stream's rows cut at ``is_first`` into episodes (a partial first one included)."""
-    starts = [*np.flatnonzero(rows["is_first"]).tolist()]
-    if not starts or starts[0] != 0:
-        starts = [0, *starts]
-    bounds = [*starts, len(rows["is_first"])]
-    pairs = zip(bounds[:-1], bounds[1:], strict=True)
-    return [{k: v[a:b] for k, v in rows.items()} for a, b in pairs if b > a]
-
-
-def _posteriors(agent: Any, episodes: list[dict[str, np.ndarray]]) -> Any:
-    """Posterior states of each episode (grouped by length into batches), concatenated in order."""
-    import torch
-
-    from md_bench.nn.rssm import LatentState
-
-    out: list[Any] = [None] * len(episodes)
-    by_length: dict[int, list[int]] = {}
-    for i, ep in enumerate(episodes):
-        by_length.setdefault(len(ep["reward"]), []).append(i)
-    with torch.no_grad():
-        for index in by_length.values():
-            batch = {k: torch.as_tensor(np.stack([episodes[i][k] for i in index])) for k in
-                     ("obs", "action", "is_first")}
-            batch["is_first"][:, 0] = True
-            post, _, _ = agent.wm.observe(batch)
-            for j, i in enumerate(index):
-                out[i] = post.map(lambda x, j=j: x[j])
-    return LatentState(*(torch.cat([getattr(p, name) for p in out]) for name in ("deter", "stoch", "logits")))
-
-
 def _heads(agent: Any, state: Any) -> tuple[np.ndarray, np.ndarray]:
     """(reward head, critic V) predictions at states [N]."""
     import torch
@@ -250,8 +219,7 @@ def check_run(run_dir: Path, checkpoint: Path | None = None, boot: int = 2000) -
     import torch
 
     from md_bench.errors import UserError
-    from md_bench.study.checkpoints import load_run_agent
-    from md_bench.training.replay import read_rows
+    from md_bench.study.checkpoints import load_run_agent, posteriors_of, replay_streams, split_episodes
 
     loaded = load_run_agent(Path(run_dir), checkpoint)
     if loaded is None:
@@ -263,14 +231,9 @@ def check_run(run_dir: Path, checkpoint: Path | None = None, boot: int = 2000) -
         if getattr(base, "obs_type", None) != "state":
             raise UserError(f"{run_dir}: the precondition check reads true positions off state observations; "
                             f"this run observes {cfg.env.obs or 'pixels'}")
-        counts = loaded.state.get("replay", {}).get("counts")
-        if counts is None or loaded.state.get("replay", {}).get("store", "memory") != "memory":
-            raise UserError(f"{run_dir}: the precondition check needs the replay chunk files (memory store)")
-        streams = [s for s in read_rows(Path(run_dir) / "replay", counts) if s]
-        if not streams:
-            raise UserError(f"{run_dir}/replay: no replay rows (the check needs the run's replay chunks)")
+        streams = replay_streams(loaded, Path(run_dir), "the precondition check")
         geometry, half = base.geometry, base.geometry.field_half_size
-        episodes = [ep for s in streams for ep in _episodes(s)]
+        episodes = [ep for s in streams for ep in split_episodes(s)]
         result = Precondition(
             run=str(run_dir), algo=cfg.algo, task=cfg.env.task, env_step=loaded.env_steps,
             updates=int(loaded.state["counters"].get("updates", 0)),
@@ -278,7 +241,7 @@ def check_run(run_dir: Path, checkpoint: Path | None = None, boot: int = 2000) -
             push_starts=0, push_true=0, push_model=0, push_model_any=0)
         sources = {"replay": episodes, "expert": _expert_episodes(env)}
         for name, eps in sources.items():
-            post = _posteriors(agent, eps)
+            post = posteriors_of(agent, eps)
             obs = np.concatenate([ep["obs"] for ep in eps])
             rings = geometry.ring_of(obs[:, :2].astype(np.float64) * half)
             ep_id = np.concatenate([np.full(len(ep["reward"]), i) for i, ep in enumerate(eps)])

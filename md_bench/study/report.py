@@ -55,7 +55,8 @@ __all__ = [
 OUTPUT_FILES = ("hitting_times.csv", "summary.csv", "summary.md", "diagnostics.csv", "landscape.csv",
                 "starts.png", "curves.png", "landscape.png")
 DIFFICULTY_FILES = ("summary.csv", "summary.md", "hitting_vs_difficulty.png")
-LANDSCAPE_COLUMNS = ("algo", "seed", "env_step", "map", "peak_x", "peak_y", "peak_ring",
+LANDSCAPE_COLUMNS = ("algo", "seed", "env_step", "map", "source", "ring_1", "ring_2", "ring_3", "between_var",
+                     "ring_range", "peak_x", "peak_y", "peak_ring",
                      "peak_gateway_distance", "gateway_z", "min", "max")
 _STAT = ("reached", "censored", "median", "median_ci_low", "median_ci_high", "mean", "mean_ci_low",
          "mean_ci_high")
@@ -283,19 +284,36 @@ def _diagnostics_markdown(diagnostics: pd.DataFrame) -> list[str]:
 def _landscape_markdown(landscape: pd.DataFrame) -> list[str]:
     if landscape.empty:
         return []
+    sources = sorted(set(landscape["source"]))
+    how = {"replay": "replay posteriors up to the run's final checkpoint, averaged per 0.1 m bin of the "
+                     "ball's true position",
+           "held": "a ball held at rest at each point of a grid of positions (runs without replay or "
+                   "state observations)"}
     lines = ["## Relay landscape (landscape.csv, landscape.png)", "",
-             "Each map evaluated on a grid of true ball positions at the run's final checkpoint. *Peak at "
-             f"a gateway*: seeds whose highest point on the rings lies within {GATEWAY_RADIUS} m of a "
-             "gateway's centre; *gateway z*: (mean within that distance - mean elsewhere on the rings) / "
-             "std on the rings, median over seeds (> 0: higher at the gateways).", "",
-             "| algo | map | seeds | peak at a gateway | gateway z (median) | peak ring (per seed) |",
-             "|---|---|---|---|---|---|"]
-    for (algo, name), group in landscape.groupby(["algo", "map"], sort=False):
+             "Each map at the run's final checkpoint, from " + "; ".join(f"*{s}*: {how.get(s, s)}"
+                                                                          for s in sources) + ". "
+             "First whether the map tells the rings apart: its ring means (median over seeds) and the "
+             "between-ring range (max - min of a seed's ring means, median over seeds). Then *peak at a "
+             f"gateway*: seeds whose highest point on the rings lies within {GATEWAY_RADIUS} m of a "
+             "gateway's centre; *gateway z*: (mean within that distance - mean "
+             "elsewhere on the rings) / std on the rings, median over seeds (> 0: higher at the gateways).",
+             "",
+             "| algo | map | source | seeds | ring 1 / 2 / 3 (median) | between-ring range (median) | "
+             "peak at a gateway | gateway z (median) | peak ring (per seed) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for (algo, name, source), group in landscape.groupby(["algo", "map", "source"], sort=False):
         at_gate = int((group["peak_gateway_distance"] <= GATEWAY_RADIUS).sum())
         rings = ", ".join(str(r) for r in group["peak_ring"])
-        lines.append(f"| {_name(algo)} | {name} | {len(group)} | {at_gate} of {len(group)} | "
+        means = " / ".join(_float(group[f"ring_{k}"].median()) for k in (1, 2, 3))
+        lines.append(f"| {_name(algo)} | {name} | {source} | {len(group)} | {means} | "
+                     f"{_float(group['ring_range'].median())} | {at_gate} of {len(group)} | "
                      f"{group['gateway_z'].median():+.2f} | {rings} |")
     return lines + [""]
+
+
+def _float(value: float) -> str:
+    """A landscape figure with 4 significant digits; ``-`` where no bin of that ring had rows."""
+    return "-" if not np.isfinite(value) else f"{value:.4g}"
 
 
 def _curve(run: RunData, column: str) -> tuple[np.ndarray, np.ndarray]:

@@ -31,6 +31,7 @@ from md_bench.training.checkpoint import find_resumable, promote_old, save_check
 from md_bench.training.config import ExperimentConfig
 from md_bench.training.env_pool import EnvPool, env_seeds
 from md_bench.training.evaluate import eval_seed, evaluate_episodes, to_tensor
+from md_bench.training.guard_notes import guard_notes_of_file
 from md_bench.training.openloop import openloop_frames
 from md_bench.training.progress import Progress, note
 from md_bench.training.replay import Replay
@@ -72,6 +73,7 @@ class RunResult:
     last_eval: float | None = None
     resumed_from: int | None = None
     message: str = ""
+    guard_notes: list[str] = field(default_factory=list)  # guards out of range at the end (guard_notes.py)
 
 
 @dataclass
@@ -629,7 +631,8 @@ def _train(
             trainer.writer.close()
         if trainer.wandb is not None:
             trainer.wandb.close()
-    meta.update(status=status)
+    notes = guard_notes_of_file(run.path / "metrics.jsonl")
+    meta.update(status=status, guard_notes=notes)
     run.write_meta(meta)
     c = trainer.counters
     message = (
@@ -637,4 +640,4 @@ def _train(
         if status == "done"
         else f"stopped by {stop.signal}; checkpoint written, rerun the same command to resume"
     )
-    return RunResult(run.path, status, c.env_steps, c.last_eval, resumed_from, message)
+    return RunResult(run.path, status, c.env_steps, c.last_eval, resumed_from, message, notes)

@@ -47,20 +47,61 @@ def test_grid_observation_is_what_the_env_shows_for_a_resting_ball(obs_type):
                                       obs)
 
 
-def test_landscape_of_a_trained_checkpoint(md_run):
+def test_landscape_of_a_trained_checkpoint_reads_replay_posteriors_by_position(md_run):
+    from md_bench.study.checkpoints import load_run_agent, replay_streams
+    from md_bench.study.landscape import BIN, bin_counts
+
     land = landscape_of(md_run, 400)
     assert (md_run / LANDSCAPE_FILE).exists() and land.algo == "md" and land.env_step == 400
+    assert land.source == "replay"  # state observations and the run's replay chunks: the default source
     assert list(land.maps) == ["V", "U", "I"] + [f"Psi@{a:g}" for a in ANCHOR_ANGLES_DEG]
+    geometry = md_envs.make("three_ring_easy").unwrapped.geometry
+    half = geometry.field_half_size
+    loaded = load_run_agent(md_run)
+    rows = np.concatenate([s["obs"] for s in replay_streams(loaded, md_run, "test")])[:, :2] * half
+    loaded.env.close()
+    # every replay row up to the checkpoint is counted once, in the bin of its true position
+    np.testing.assert_array_equal(land.counts, bin_counts(rows, half))
+    assert land.counts.sum() == len(rows) == 400 and len(land.xs) == round(2 * half / BIN)
+    for m in land.maps.values():  # a value exactly where rows fell, NaN elsewhere
+        np.testing.assert_array_equal(np.isfinite(m), land.counts > 0)
+    # Psi's anchors are replay rows of ring 1, the nearest to the anchor points on its centre line
+    assert (geometry.ring_of(land.anchors) == 1).all()
+    again = compute_landscape(md_run)  # one fixed draw of the posteriors: the same map
+    assert all(np.array_equal(again.maps[k], land.maps[k], equal_nan=True) for k in land.maps)
+    saved = read_landscape(md_run / LANDSCAPE_FILE)
+    assert saved.source == "replay"
+    assert all(np.array_equal(saved.maps[k], land.maps[k], equal_nan=True) for k in land.maps)
+    rows_out = landscape_rows(land, geometry)
+    assert all(r["source"] == "replay" and math.isfinite(r["ring_1"]) for r in rows_out)
+
+
+def test_held_landscape_encodes_a_resting_ball_on_a_grid(md_run):
+    land = compute_landscape(md_run, source="held")
+    assert land.source == "held" and land.counts is None
     assert all(m.shape == (GRID, GRID) and np.isfinite(m).all() for m in land.maps.values())
     c1 = 0.34  # the anchors sit on ring 1's centre line at their angles
     np.testing.assert_allclose(land.anchors, [[c1 * math.cos(math.radians(a)), c1 * math.sin(math.radians(a))]
                                               for a in ANCHOR_ANGLES_DEG], atol=1e-6)
     assert all(np.ptp(m) > 0 for m in land.maps.values())  # every map varies over the field
-    again = compute_landscape(md_run)  # deterministic: mode latents, no sampling
+    again = compute_landscape(md_run, source="held")  # deterministic: mode latents, no sampling
     assert all(np.array_equal(again.maps[k], land.maps[k]) for k in land.maps)
-    saved = read_landscape(md_run / LANDSCAPE_FILE)
-    assert all(np.array_equal(saved.maps[k], land.maps[k]) for k in land.maps)
 
+
+def test_ring_stats_of_a_map_by_hand():
+    from md_bench.study.landscape import ring_stats
+
+    geometry = RingGeometry()  # walls at 0.22, 0.46, 0.70, 0.94 m
+    xs = np.linspace(-0.94, 0.94, GRID)
+    x, y = np.meshgrid(xs, xs)
+    r = np.hypot(x, y)
+    values = np.select([r < 0.46, r < 0.70], [1.0, 4.0], 10.0)  # constant per ring
+    stats = ring_stats(values, xs, geometry)
+    assert (stats["ring_1"], stats["ring_2"], stats["ring_3"]) == (1.0, 4.0, 10.0)
+    assert stats["ring_range"] == 9.0 and stats["between_var"] == pytest.approx(np.var([1.0, 4.0, 10.0]))
+    assert stats["best_ring"] == 3
+    flat = ring_stats(np.full_like(values, 2.5), xs, geometry)  # a map that cannot tell the rings apart
+    assert flat["ring_range"] == 0.0 and flat["between_var"] == 0.0 and flat["ring_contrast"] == 0.0
 
 
 def test_a_committed_run_without_checkpoint_uses_its_saved_landscape(md_run, tmp_path):
@@ -70,7 +111,8 @@ def test_a_committed_run_without_checkpoint_uses_its_saved_landscape(md_run, tmp
     for name in ("run.json", LANDSCAPE_FILE):
         (committed / name).write_bytes((md_run / name).read_bytes())
     again = landscape_of(committed, 400)
-    assert all(np.array_equal(again.maps[k], land.maps[k]) for k in land.maps)
+    assert again.source == land.source
+    assert all(np.array_equal(again.maps[k], land.maps[k], equal_nan=True) for k in land.maps)
     assert landscape_of(tmp_path / "nothing", 400) is None
 
 

@@ -13,6 +13,7 @@ from torch import nn
 class ProbeConfig:
     lr: float = 0.1
     nan_at_update: int = -1  # make the loss non-finite at this update (tests the failure path)
+    cycle_ratio: float = -1.0  # >= 0: log it as guard/cycle_err_ratio (tests the run summary's guard lines)
 
     @classmethod
     def preset(cls, name: str) -> ProbeConfig:
@@ -52,7 +53,10 @@ class ProbeAgent(nn.Module):
         self.opt.zero_grad()
         loss.backward()
         self.opt.step()
-        return {"loss/probe": loss.detach(), "probe/weight": self.weight.detach().clone()}
+        metrics = {"loss/probe": loss.detach(), "probe/weight": self.weight.detach().clone()}
+        if self.cfg.cycle_ratio >= 0:
+            metrics["guard/cycle_err_ratio"] = torch.tensor(self.cfg.cycle_ratio)
+        return metrics
 
     def state_dict(self, *args, **kwargs):
         return {"module": super().state_dict(), "opt": self.opt.state_dict()}
