@@ -296,6 +296,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _common(t, "results/tables", "; 0 = no intervals")
     t.set_defaults(func=run_tables)
 
+    g = subparsers.add_parser(
+        "guards",
+        help="the guard table of Mind Dreamer runs: cycle-error ratio, Psi generated / replay, return",
+        description="Per Mind Dreamer run and per (task, algo): are generated starts on the model's "
+        "manifold (docs/mind_dreamer.md, Guards)?",
+    )
+    g.add_argument("source", nargs="+", help="run-directory roots (any depth), e.g. results/dmc_proprio_cpu")
+    g.add_argument("--tasks", type=_tasks_arg, default=None, help="a suite or comma list of tasks")
+    g.add_argument("--reps", type=_positive_int, default=2000, help="bootstrap resamples (default 2000)")
+    g.add_argument("--out", default="results/guards", help="output folder (default results/guards)")
+    g.set_defaults(func=run_guards)
+
     p = subparsers.add_parser(
         "plots",
         help="learning curves and rliable aggregates (PNG and PDF) from SOURCE",
@@ -357,6 +369,32 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     _common(p, "results/plots", "")
     p.set_defaults(func=run_plots)
+
+
+def run_guards(args: argparse.Namespace) -> int:
+    """Write and print the guard table of the Mind Dreamer runs under SOURCE (issue 26)."""
+    from md_bench.analysis.guard_table import guard_markdown, guard_rows, guard_summary
+    from md_bench.analysis.sources import parse_tasks
+    from md_bench.atomic import write_atomic
+    from md_bench.errors import UserError
+
+    missing = [s for s in args.source if not Path(s).is_dir()]
+    if missing:
+        raise UserError(f"{missing[0]}: not a directory of run directories")
+    rows = guard_rows([Path(s) for s in args.source], list(parse_tasks(args.tasks)) if args.tasks else None)
+    if rows.empty:
+        raise UserError(f"no finished Mind Dreamer runs (runs that log md/cycle_err_*) under "
+                        f"{', '.join(args.source)}")
+    summary = guard_summary(rows, n_boot=args.reps)
+    text = guard_markdown(summary, rows, args.reps)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_atomic(out / "guards.md", text)
+    write_atomic(out / "guards_runs.csv", rows.to_csv(index=False))
+    write_atomic(out / "guards.csv", summary.to_csv(index=False))
+    print(text, end="")
+    print(f"wrote {out / 'guards.md'}, {out / 'guards.csv'}, {out / 'guards_runs.csv'}")
+    return 0
 
 
 def run_tables(args: argparse.Namespace) -> int:
