@@ -44,14 +44,15 @@ def test_rows_by_hand_then_the_mean_over_seeds(tmp_path):
 
 def test_the_command_writes_its_files_and_refuses_bad_input(tmp_path, capsys):
     _md_run(tmp_path / "runs", "md_guarded", 0, [0.5] * 10, [1.0] * 10, [1.0] * 10, [1.0] * 10)
-    assert main(["guards", str(tmp_path / "runs"), "--out", str(tmp_path / "out"), "--tasks", "cup_catch"]) == 0
+    runs = str(tmp_path / "runs")
+    assert main(["guards", runs, "--out", str(tmp_path / "out"), "--tasks", "cup_catch"]) == 0
     printed = capsys.readouterr().out
     assert printed.startswith((tmp_path / "out" / "guards.md").read_text())  # the file, then what was written
     assert "| cup_catch | md_guarded | 0 | 10000 | 0.5 | 1 | 2 | - | 300 |" in printed
     assert {p.name for p in (tmp_path / "out").iterdir()} == {"guards.md", "guards.csv", "guards_runs.csv"}
     assert main(["guards", str(tmp_path / "missing")]) == 2
     assert "not a directory of run directories" in capsys.readouterr().err
-    assert main(["guards", str(tmp_path / "runs"), "--tasks", "finger_spin", "--out", str(tmp_path / "o")]) == 2
+    assert main(["guards", runs, "--tasks", "finger_spin", "--out", str(tmp_path / "o")]) == 2
     assert "no finished Mind Dreamer runs" in capsys.readouterr().err
     with pytest.raises(SystemExit) as stop:
         main(["guards", str(tmp_path / "runs"), "--tasks", "cupcatch"])

@@ -44,5 +44,11 @@ def test_committed_csvs_rebuild_from_committed_runs(budget, levels, tmp_path, ca
     capsys.readouterr()
     csvs = [Path(level) / name for level in levels
             for name in ("hitting_times.csv", "summary.csv", "diagnostics.csv", "landscape.csv")]
+    # the mech budget's ladder files, where the committed outputs have them (fixed-start evaluations)
+    csvs += [Path(level) / name for level in levels for name in ("ladder.csv", "ladder_runs.csv")
+             if (tables / level / name).exists()]
     for name in [*csvs, Path("summary.csv")]:
         assert (out / name).read_bytes() == (tables / name).read_bytes(), name
+    for level in levels:  # the ladder is rebuilt exactly where it was committed, and nowhere else
+        for name in ("ladder.csv", "ladder_runs.csv"):
+            assert (out / level / name).exists() == (tables / level / name).exists(), f"{level}/{name}"
