@@ -10,6 +10,7 @@ caller's.
 from __future__ import annotations
 
 import math
+import textwrap
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -316,8 +317,9 @@ def plot_landscape(rows: Sequence[tuple[str, Landscape, np.ndarray | None]],
     how = ("replay posteriors, mean per 0.1 m bin of true position" if sources == {"replay"} else
            "a ball at rest at each position" if sources == {"held"} else
            "replay posteriors per 0.1 m bin, or a ball at rest (see each run's source)")
-    fig.suptitle(f"Relay landscape over the rings ({how}; orange dots: generated "
-                 "starts of the last snapshot; white stars: Psi's anchors)", fontsize=8)
+    title = (f"Relay landscape over the rings ({how}; orange dots: generated starts of the last snapshot; "
+             "white stars: Psi's anchors)")
+    fig.suptitle(textwrap.fill(title, width=max(36, 30 * n_cols)), fontsize=8)  # one panel: several lines
     return fig
 
 
