@@ -24,6 +24,7 @@ saved as a small ``landscape.npz`` in the run directory, which the tables and fi
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -338,6 +339,12 @@ def landscape_rows(land: Landscape, geometry: RingGeometry) -> list[dict[str, An
     gateway and ``gateway_z``: (mean within ``GATEWAY_RADIUS`` of a gateway - mean elsewhere on the rings)
     / std on the rings; > 0 means the map is higher at the gateways than elsewhere.
     """
+    with warnings.catch_warnings():  # replay bins: a gateway region no row visited is NaN, said as NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return _landscape_rows(land, geometry)
+
+
+def _landscape_rows(land: Landscape, geometry: RingGeometry) -> list[dict[str, Any]]:
     positions = land.positions()
     on_rings = ring_mask(positions, geometry)
     near = (gateway_distance(positions, geometry) <= GATEWAY_RADIUS) & on_rings

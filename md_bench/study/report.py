@@ -304,11 +304,18 @@ def _landscape_markdown(landscape: pd.DataFrame) -> list[str]:
     for (algo, name, source), group in landscape.groupby(["algo", "map", "source"], sort=False):
         at_gate = int((group["peak_gateway_distance"] <= GATEWAY_RADIUS).sum())
         rings = ", ".join(str(r) for r in group["peak_ring"])
-        means = " / ".join(_float(group[f"ring_{k}"].median()) for k in (1, 2, 3))
+        means = " / ".join(_float(_median(group[f"ring_{k}"])) for k in (1, 2, 3))
         lines.append(f"| {_name(algo)} | {name} | {source} | {len(group)} | {means} | "
-                     f"{_float(group['ring_range'].median())} | {at_gate} of {len(group)} | "
-                     f"{group['gateway_z'].median():+.2f} | {rings} |")
+                     f"{_float(_median(group['ring_range']))} | {at_gate} of {len(group)} | "
+                     f"{_median(group['gateway_z']):+.2f} | {rings} |")
     return lines + [""]
+
+
+def _median(values: pd.Series) -> float:
+    """Median of the finite values; NaN (no warning) where a ring had no rows in any seed."""
+    finite = values.to_numpy(float)
+    finite = finite[np.isfinite(finite)]
+    return float(np.median(finite)) if finite.size else float("nan")
 
 
 def _float(value: float) -> str:
