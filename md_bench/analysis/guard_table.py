@@ -11,9 +11,7 @@ task): the mean over seeds with a percentile bootstrap interval of the mean (``n
 
 from __future__ import annotations
 
-import json
 import math
-import statistics
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +21,7 @@ import pandas as pd
 from md_bench.analysis.labels import NAMES
 from md_bench.analysis.rundirs import find_run_dirs, read_run
 from md_bench.analysis.stats import key_rng, percentile_interval
-from md_bench.training.guard_notes import PAPER_CYCLE_RATIO, WINDOW
+from md_bench.training.guard_notes import PAPER_CYCLE_RATIO, WINDOW, metric_rows, number, recent_median
 
 __all__ = ["GUARD_COLUMNS", "QUANTITIES", "guard_markdown", "guard_rows", "guard_summary"]
 
@@ -38,32 +36,9 @@ QUANTITIES = {
 GUARD_COLUMNS = ("algo", "task", "seed", "env_steps", "rows", *QUANTITIES)
 
 
-def _metric_rows(path: Path) -> list[dict[str, Any]]:
-    rows = []
-    if path.is_file():
-        for line in path.read_text(errors="replace").splitlines():
-            try:
-                row = json.loads(line)
-            except json.JSONDecodeError:
-                continue  # a torn last line
-            if isinstance(row, dict):
-                rows.append(row)
-    return rows
-
-
-def _number(row: dict[str, Any], key: str) -> float:
-    value = row.get(key)
-    return float(value) if isinstance(value, int | float) and math.isfinite(value) else math.nan
-
-
-def _recent_median(values: list[float]) -> float:
-    finite = [v for v in values if math.isfinite(v)][-WINDOW:]
-    return statistics.median(finite) if finite else math.nan
-
-
 def _ratio(row: dict[str, Any], top: str, bottom: str) -> float:
-    below = _number(row, bottom)
-    return _number(row, top) / below if below and math.isfinite(below) else math.nan
+    below = number(row, bottom)
+    return number(row, top) / below if below and math.isfinite(below) else math.nan
 
 
 def _last_eval(run_dir: Path) -> float:
@@ -85,17 +60,17 @@ def guard_rows(roots: list[Path], tasks: list[str] | None = None) -> pd.DataFram
             run = read_run(run_dir)
             if run.partial or (tasks and run.task not in tasks):
                 continue
-            rows = [r for r in _metric_rows(run_dir / "metrics.jsonl") if "md/cycle_err_generated" in r]
+            rows = [r for r in metric_rows(run_dir / "metrics.jsonl") if "md/cycle_err_generated" in r]
             if not rows:
                 continue  # not a Mind Dreamer run
             out.append({
                 "algo": run.algo, "task": run.task, "seed": int(run.seed), "env_steps": int(run.env_steps),
                 "rows": min(len(rows), WINDOW),
-                "cycle_err_ratio": _recent_median(
-                    [_ratio(r, "md/cycle_err_generated", "md/cycle_err_imagined") for r in rows]),
-                "psi_ratio": _recent_median([_ratio(r, "md/psi_generated", "md/psi_replay") for r in rows]),
-                "cycle_kl": _recent_median([_number(r, "md/cycle_kl") for r in rows]),
-                "ruf_gap_share": _recent_median([_number(r, "guard/ruf_gap_share") for r in rows]),
+                "cycle_err_ratio": recent_median(
+                    _ratio(r, "md/cycle_err_generated", "md/cycle_err_imagined") for r in rows)[0],
+                "psi_ratio": recent_median(_ratio(r, "md/psi_generated", "md/psi_replay") for r in rows)[0],
+                "cycle_kl": recent_median(number(r, "md/cycle_kl") for r in rows)[0],
+                "ruf_gap_share": recent_median(number(r, "guard/ruf_gap_share") for r in rows)[0],
                 "eval_return": _last_eval(run_dir),
             })
     frame = pd.DataFrame(out, columns=list(GUARD_COLUMNS))

@@ -15,7 +15,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["WINDOW", "guard_notes", "guard_notes_of_file"]
+__all__ = ["WINDOW", "guard_notes", "guard_notes_of_file", "metric_rows", "number", "recent_median"]
 
 #: Logged rows (``run.log_every`` updates each) whose median a rule reads.
 WINDOW = 10
@@ -25,12 +25,21 @@ PAPER_CYCLE_RATIO = 1 / 43.5
 GAP_SHARE_LIMIT = 0.5
 
 
+def number(row: dict[str, Any], key: str) -> float:
+    """``row[key]`` as a float; NaN where it is missing, not a number or not finite."""
+    value = row.get(key)
+    return float(value) if isinstance(value, int | float) and math.isfinite(value) else math.nan
+
+
+def recent_median(values: Iterable[float]) -> tuple[float, int]:
+    """(median, count) of the last ``WINDOW`` finite ``values``; (NaN, 0) when none is finite."""
+    finite = [v for v in values if math.isfinite(v)][-WINDOW:]
+    return (statistics.median(finite), len(finite)) if finite else (math.nan, 0)
+
+
 def _recent(rows: list[dict[str, Any]], key: str) -> tuple[float, int] | None:
-    values = [float(r[key]) for r in rows if isinstance(r.get(key), int | float) and math.isfinite(r[key])]
-    if not values:
-        return None
-    values = values[-WINDOW:]
-    return statistics.median(values), len(values)
+    median, count = recent_median(number(r, key) for r in rows)
+    return (median, count) if count else None
 
 
 def guard_notes(rows: Iterable[dict[str, Any]]) -> list[str]:
@@ -50,8 +59,8 @@ def guard_notes(rows: Iterable[dict[str, Any]]) -> list[str]:
     return notes
 
 
-def guard_notes_of_file(path: Path) -> list[str]:
-    """:func:`guard_notes` of a metrics.jsonl file; a missing file or a torn last line gives what reads."""
+def metric_rows(path: Path) -> list[dict[str, Any]]:
+    """The JSON-object rows of a metrics.jsonl file; a missing file, a torn or unreadable line gives none."""
     if not path.is_file():
         return []
     rows = []
@@ -62,4 +71,9 @@ def guard_notes_of_file(path: Path) -> list[str]:
             continue
         if isinstance(row, dict):
             rows.append(row)
-    return guard_notes(rows)
+    return rows
+
+
+def guard_notes_of_file(path: Path) -> list[str]:
+    """:func:`guard_notes` of a metrics.jsonl file (:func:`metric_rows`: what reads of it)."""
+    return guard_notes(metric_rows(path))
