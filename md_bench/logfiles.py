@@ -7,11 +7,13 @@ cut: it is left out. In a done run nothing should be cut, so it is a damaged fil
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
+from typing import Any
 
 from md_bench.errors import DamagedFile, first_line
 
-__all__ = ["complete_text"]
+__all__ = ["complete_text", "read_jsonl"]
 
 
 def complete_text(path: Path, done: bool) -> str:
@@ -30,3 +32,19 @@ def complete_text(path: Path, done: bool) -> str:
                               "restore the file")
         text = text[: text.rfind("\n") + 1]
     return text
+
+
+def read_jsonl(path: Path, done: bool) -> list[dict[str, Any]]:
+    """The rows of a JSON-lines log (``complete_text`` rules); a row that is not a JSON object is refused."""
+    rows = []
+    for number, line in enumerate(complete_text(path, done).splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except ValueError as error:
+            raise DamagedFile(path, f"line {number} is not JSON ({first_line(error)})") from None
+        if not isinstance(row, dict):
+            raise DamagedFile(path, f"line {number} is not a JSON object")
+        rows.append(row)
+    return rows

@@ -19,9 +19,10 @@ import numpy as np
 import pandas as pd
 
 from md_bench.analysis.labels import NAMES
-from md_bench.analysis.rundirs import find_run_dirs, read_run
+from md_bench.analysis.rundirs import Run, find_run_dirs, read_run, read_run_curve
 from md_bench.analysis.stats import key_rng, percentile_interval
-from md_bench.training.guard_notes import PAPER_CYCLE_RATIO, WINDOW, metric_rows, number, recent_median
+from md_bench.logfiles import read_jsonl
+from md_bench.training.guard_notes import PAPER_CYCLE_RATIO, WINDOW, number, recent_median
 
 __all__ = ["GUARD_COLUMNS", "QUANTITIES", "guard_markdown", "guard_rows", "guard_summary"]
 
@@ -41,15 +42,10 @@ def _ratio(row: dict[str, Any], top: str, bottom: str) -> float:
     return number(row, top) / below if below and math.isfinite(below) else math.nan
 
 
-def _last_eval(run_dir: Path) -> float:
-    path = run_dir / "eval.csv"
-    if not path.is_file():
-        return math.nan
-    try:
-        frame = pd.read_csv(path)
-    except (pd.errors.EmptyDataError, pd.errors.ParserError):
-        return math.nan
-    return float(frame["return"].iloc[-1]) if len(frame) and "return" in frame else math.nan
+def _last_eval(run: Run) -> float:
+    """The return of the run's last evaluation (eval.csv, read as every analysis reads it)."""
+    curve = read_run_curve(run, "eval")
+    return float(curve.sort_values("step", kind="stable")["return"].iloc[-1])
 
 
 def guard_rows(roots: list[Path], tasks: list[str] | None = None) -> pd.DataFrame:
@@ -60,7 +56,8 @@ def guard_rows(roots: list[Path], tasks: list[str] | None = None) -> pd.DataFram
             run = read_run(run_dir)
             if run.partial or (tasks and run.task not in tasks):
                 continue
-            rows = [r for r in metric_rows(run_dir / "metrics.jsonl") if "md/cycle_err_generated" in r]
+            logged = read_jsonl(run_dir / "metrics.jsonl", done=True)  # a done run: a torn row is refused
+            rows = [r for r in logged if "md/cycle_err_generated" in r]
             if not rows:
                 continue  # not a Mind Dreamer run
             out.append({
@@ -71,7 +68,7 @@ def guard_rows(roots: list[Path], tasks: list[str] | None = None) -> pd.DataFram
                 "psi_ratio": recent_median(_ratio(r, "md/psi_generated", "md/psi_replay") for r in rows)[0],
                 "cycle_kl": recent_median(number(r, "md/cycle_kl") for r in rows)[0],
                 "ruf_gap_share": recent_median(number(r, "guard/ruf_gap_share") for r in rows)[0],
-                "eval_return": _last_eval(run_dir),
+                "eval_return": _last_eval(run),
             })
     frame = pd.DataFrame(out, columns=list(GUARD_COLUMNS))
     return frame.sort_values(["task", "algo", "seed"], kind="stable").reset_index(drop=True)

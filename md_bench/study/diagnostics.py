@@ -12,8 +12,9 @@ from typing import Any
 
 import numpy as np
 
+from md_bench.logfiles import read_jsonl
 from md_bench.study.landscape import GATEWAY_RADIUS, gateway_distance, ring_mask
-from md_bench.study.rundata import RunData, read_jsonl
+from md_bench.study.rundata import RunData
 from md_envs.three_ring.geometry import RingGeometry
 
 __all__ = ["DIAGNOSTIC_COLUMNS", "METRIC_KEYS", "mean_diagnostics", "run_diagnostics"]

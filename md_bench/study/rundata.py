@@ -12,16 +12,15 @@ import io
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from md_bench.errors import DamagedFile, first_line
-from md_bench.logfiles import complete_text
+from md_bench.logfiles import complete_text, read_jsonl
 from md_bench.training.run_dir import RunDir, restart_remedy
 
-__all__ = ["EPISODE_COLUMNS", "RunData", "StartSnapshot", "read_jsonl", "read_run"]
+__all__ = ["EPISODE_COLUMNS", "RunData", "StartSnapshot", "read_run"]
 
 EPISODE_COLUMNS = ("step", "return", "length", "ring_max", "ring2_step", "ring3_step")
 
@@ -63,22 +62,6 @@ class RunData:
             with np.load(path) as data:
                 steps.append(int(data["env_step"]))
         return steps
-
-
-def read_jsonl(path: Path, done: bool) -> list[dict[str, Any]]:
-    """The rows of a JSON-lines log (``complete_text`` rules); a row that is not a JSON object is refused."""
-    rows = []
-    for number, line in enumerate(complete_text(path, done).splitlines(), start=1):
-        if not line.strip():
-            continue
-        try:
-            row = json.loads(line)
-        except ValueError as error:
-            raise DamagedFile(path, f"line {number} is not JSON ({first_line(error)})") from None
-        if not isinstance(row, dict):
-            raise DamagedFile(path, f"line {number} is not a JSON object")
-        rows.append(row)
-    return rows
 
 
 def _read_evals(path: Path, done: bool) -> pd.DataFrame:

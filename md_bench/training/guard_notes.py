@@ -8,12 +8,14 @@ only when the guard is out of its range; agents without guards get no lines.
 
 from __future__ import annotations
 
-import json
 import math
 import statistics
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
+
+from md_bench.errors import DamagedFile
+from md_bench.logfiles import read_jsonl
 
 __all__ = ["WINDOW", "guard_notes", "guard_notes_of_file", "metric_rows", "number", "recent_median"]
 
@@ -60,18 +62,15 @@ def guard_notes(rows: Iterable[dict[str, Any]]) -> list[str]:
 
 
 def metric_rows(path: Path) -> list[dict[str, Any]]:
-    """The JSON-object rows of a metrics.jsonl file; a missing file, a torn or unreadable line gives none."""
-    if not path.is_file():
+    """The rows of a metrics.jsonl file as a run being written reads them (a torn last row left out).
+
+    For the notes at a run's end and in ``md-bench status``: a missing or damaged file gives no rows, so no
+    note, never a failed run. Analyses of finished runs read with ``read_jsonl(path, done=True)``.
+    """
+    try:
+        return read_jsonl(path, done=False)
+    except DamagedFile:
         return []
-    rows = []
-    for line in path.read_text(errors="replace").splitlines():
-        try:
-            row = json.loads(line)
-        except json.JSONDecodeError:
-            continue
-        if isinstance(row, dict):
-            rows.append(row)
-    return rows
 
 
 def guard_notes_of_file(path: Path) -> list[str]:

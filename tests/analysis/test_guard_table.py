@@ -15,7 +15,8 @@ def _md_run(root, algo, seed, gen, imagined, psi_gen, psi_rep, status="done", ex
     rows = [{"md/cycle_err_generated": g, "md/cycle_err_imagined": i, "md/psi_generated": p,
              "md/psi_replay": q, "md/cycle_kl": 2.0, **(extra or {})}
             for g, i, p, q in zip(gen, imagined, psi_gen, psi_rep, strict=True)]
-    (run / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows) + '{"torn')
+    torn = '{"torn' if status != "done" else ""  # a run being written may end in half a row
+    (run / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows) + torn)
     return run
 
 
@@ -57,3 +58,12 @@ def test_the_command_writes_its_files_and_refuses_bad_input(tmp_path, capsys):
     with pytest.raises(SystemExit) as stop:
         main(["guards", str(tmp_path / "runs"), "--tasks", "cupcatch"])
     assert stop.value.code == 2
+
+
+def test_a_torn_row_in_a_finished_run_is_one_line_naming_the_file(tmp_path, capsys):
+    run = _md_run(tmp_path, "md", 0, [2.0] * 10, [1.0] * 10, [1.0] * 10, [1.0] * 10)
+    with (run / "metrics.jsonl").open("a") as handle:
+        handle.write('{"md/cycle_err_generated": 9')  # cut by a kill or a bad copy, though the run is done
+    assert main(["guards", str(tmp_path), "--out", str(tmp_path / "out")]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert "metrics.jsonl" in line and "cut short" in line and "restore the file" in line
