@@ -24,7 +24,7 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Wedge  # noqa: E402
-from matplotlib.ticker import MaxNLocator  # noqa: E402
+from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
 
 from md_bench.analysis.palette import colour_of  # noqa: E402
 from md_bench.study.landscape import Landscape, ring_mask  # noqa: E402
@@ -37,6 +37,7 @@ __all__ = [
     "draw_field",
     "plot_curves",
     "plot_hitting_vs_difficulty",
+    "plot_ladder",
     "plot_landscape",
     "plot_starts",
     "start_positions",
@@ -396,4 +397,64 @@ def plot_hitting_vs_difficulty(summary: Any, levels: Sequence[str], budget: int,
     fig.suptitle("First hitting time against difficulty (median over seeds, 95% bootstrap CI; censored runs "
                  "count as the budget)", fontsize=9)
     fig.tight_layout(rect=(0, 0.14, 1, 0.95))
+    return fig
+
+
+def plot_ladder(per_run: Any, reference: str, budget: int) -> Figure:
+    """Reliable reach of rings 2 and 3 per seed and arm, each seed's arms joined: the pairs the ladder tests.
+
+    ``per_run`` is ``ladder_runs.csv`` (``algo``, ``seed``, ``reach<K>``, ``reach<K>_censored``). Arms are
+    categorical columns, ``reference`` first. A grey line joins one seed's values across the arms (the arms
+    share that seed's env starts and prefill, so a reader sees the paired differences the statistics use,
+    not two clouds). A filled dot is a measured reach; an open triangle at the budget a run whose reach was
+    not sustained by its end (censored: a lower bound). The black bar is the median over seeds, open when
+    half or more of the arm's seeds are censored (the median is then a bound).
+    """
+    algos = list(dict.fromkeys(per_run["algo"]))
+    arms = [reference, *[a for a in algos if a != reference]] if reference in algos else algos
+    x_of = {arm: i for i, arm in enumerate(arms)}
+    fig, axes = plt.subplots(1, 2, figsize=(max(8.0, 1.5 * len(arms) + 3.5), 4.2), sharey=True)
+    seeds = sorted(set(int(s) for s in per_run["seed"]))
+    for ax, ring in zip(axes, (2, 3), strict=True):
+        value, cens = f"reach{ring}", f"reach{ring}_censored"
+        censored = per_run[cens].astype(str).str.lower().isin(("true", "1"))
+        steps = per_run[value].astype(float).where(~censored, float(budget))
+        for seed in seeds:
+            mine = per_run["seed"].astype(int) == seed
+            order = sorted(per_run.index[mine], key=lambda i: x_of[per_run.at[i, "algo"]])
+            ax.plot([x_of[per_run.at[i, "algo"]] for i in order], [steps[i] for i in order], color=_GUIDE,
+                    lw=0.6, alpha=0.5, zorder=1)
+        for arm in arms:
+            mine = per_run["algo"] == arm
+            colour = _ALGO_COLOURS.get(arm, colour_of(arm))
+            xs = np.full(int(mine.sum()), x_of[arm], dtype=float)
+            done, bound = (mine & ~censored)[mine].to_numpy(), (mine & censored)[mine].to_numpy()
+            ax.scatter(xs[done], steps[mine][done], s=16, color=colour, zorder=3)
+            ax.scatter(xs[bound], steps[mine][bound], s=22, marker="^", facecolor="none", edgecolor=colour,
+                       lw=0.9, zorder=3)
+            median = float(np.median(steps[mine])) if mine.any() else math.nan
+            open_median = 2 * int(censored[mine].sum()) >= int(mine.sum())
+            ax.hlines(median, x_of[arm] - 0.25, x_of[arm] + 0.25, color="black", lw=1.6,
+                      linestyles="--" if open_median else "-", zorder=4)
+        ax.axhline(budget, color=_GUIDE, ls=":", lw=0.9)
+        ax.set_xticks(range(len(arms)), [textwrap.fill(_label(a), 12) for a in arms], fontsize=7)
+        ax.set_xlim(-0.5, len(arms) - 0.5)
+        ax.set_ylim(0, budget * 1.08)
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v / 1000:g}k"))
+        count = f"{len(seeds)} seed{'s' * (len(seeds) != 1)}"
+        ax.set_title(f"reliable reach of ring {ring} ({count})", fontsize=9)
+        ax.grid(axis="y", alpha=0.3, lw=0.5)
+    axes[0].set_ylabel("env steps")
+    handles = [
+        Line2D([], [], color=_GUIDE, lw=0.6, label="one seed across the arms (same env starts, prefill)"),
+        Line2D([], [], ls="", marker="o", color=_GUIDE, markersize=4, label="reach measured"),
+        Line2D([], [], ls="", marker="^", markerfacecolor="none", markeredgecolor=_GUIDE,
+               label="not sustained by the end (at the budget: a lower bound)"),
+        Line2D([], [], color="black", lw=1.6, label="median over seeds (dashed: half or more censored)"),
+        Line2D([], [], color=_GUIDE, ls=":", label=f"budget, {budget:,} env steps"),
+    ]
+    fig.legend(handles=handles, loc="lower center", ncol=2, fontsize=7, frameon=False)
+    fig.suptitle("The oracle ladder per seed. Reliable reach: the first evaluation from which on at least "
+                 "80% of the fixed-start\nepisodes (mode policy) reach the ring within 500 steps", fontsize=9)
+    fig.tight_layout(rect=(0, 0.2, 1, 0.93))
     return fig

@@ -361,7 +361,7 @@ def write_report(budget: StudyBudget, specs: Sequence[RunSpec], out: Path, comma
 
     None (nothing written) when none of the runs is done.
     """
-    from md_bench.study.figures import plot_curves, plot_landscape, plot_starts
+    from md_bench.study.figures import plot_curves, plot_ladder, plot_landscape, plot_starts
 
     out = Path(out)
     task = LEVELS[level].task
@@ -414,6 +414,8 @@ def write_report(budget: StudyBudget, specs: Sequence[RunSpec], out: Path, comma
         for name, frame in (("ladder_runs.csv", per_run), ("ladder.csv", ladder)):
             atomic_write_text(out / name, frame.to_csv(index=False))
             extra_files.append(out / name)
+        _save_png(plot_ladder(per_run, REFERENCE_ALGO, steps), out / "ladder.png")
+        extra_files.append(out / "ladder.png")
     by_algo = {algo: [run for run in runs if run.algo == algo] for algo in algos}
     starts = {algo: pooled_snapshots(mine, budget.snapshots, geometry) for algo, mine in by_algo.items()}
     _save_png(plot_starts({a: s for a, s in starts.items() if s} or {"no snapshots": []}, geometry),
