@@ -21,6 +21,7 @@ import pandas as pd
 
 import md_envs
 from md_bench.atomic import atomic_path
+from md_bench.errors import UserError
 from md_bench.launch.plan import RunSpec
 from md_bench.study.diagnostics import DIAGNOSTIC_COLUMNS, mean_diagnostics, run_diagnostics
 from md_bench.study.hitting import (
@@ -48,6 +49,7 @@ __all__ = [
     "SUMMARY_CSV_COLUMNS",
     "Report",
     "pooled_snapshots",
+    "study_prefill",
     "write_difficulty_summary",
     "write_report",
 ]
@@ -355,6 +357,19 @@ def _landscape_figure_rows(runs: Sequence[RunData], lands: dict[str, Landscape],
     return sorted(rows, key=lambda row: order[row[1].algo])
 
 
+def study_prefill(specs: Sequence[RunSpec]) -> int:
+    """The random-action prefill of the study's runs, from their resolved configs (preset and budget alike).
+
+    The post-prefill clock of the ladder's first hits starts there. The runs of one study share a budget, so
+    they share it; runs that disagree cannot share one clock (a one-line error).
+    """
+    values = sorted({int(spec.config().run.prefill) for spec in specs})
+    if len(values) != 1:
+        raise UserError(f"the study's runs have different prefills ({', '.join(map(str, values))} env "
+                        "steps); their first hits have no common post-prefill clock")
+    return values[0]
+
+
 def write_report(budget: StudyBudget, specs: Sequence[RunSpec], out: Path, command: str,
                  n_boot: int = 10_000, boot_seed: int = 0, level: str = "hard") -> Report | None:
     """Read the runs of one level, roll out its references, and write every per-level file into ``out``.
@@ -395,7 +410,7 @@ def write_report(budget: StudyBudget, specs: Sequence[RunSpec], out: Path, comma
             land_rows += [{"algo": run.algo, "seed": run.seed, "env_step": land.env_step, **row}
                           for row in landscape_rows(land, geometry)]
     landscape = pd.DataFrame(land_rows, columns=list(LANDSCAPE_COLUMNS))
-    prefill = int(budget.setting("run.prefill", 1024))
+    prefill = study_prefill(specs)
     per_run, ladder = ladder_tables(runs, prefill, steps, REFERENCE_ALGO, n_boot=n_boot, seed=boot_seed)
     checks = [(run, precondition_of(run.path, run.env_steps)) for run in runs]
     extra = [*precondition_markdown([(f"{run.algo}/seed_{run.seed}", c) for run, c in checks if c]),

@@ -59,11 +59,6 @@ class StudyBudget:
         """The ``key=value`` overrides every run of this budget is resolved with."""
         return [f"env.obs={self.obs}", f"run.steps={self.steps}", *self.run_settings]
 
-    def setting(self, key: str, default: object = None) -> object:
-        """The value (text) this budget gives ``key``, or ``default`` where it sets none."""
-        found = [item.split("=", 1)[1] for item in self.overrides() if item.split("=", 1)[0] == key]
-        return found[-1] if found else default
-
 
 _QUIET = ("run.progress=false", "run.tensorboard=false")
 BUDGETS: dict[str, StudyBudget] = {

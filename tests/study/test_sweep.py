@@ -6,6 +6,7 @@ import pytest
 
 from md_bench.errors import UserError
 from md_bench.study import sweep
+from md_bench.study.report import study_prefill
 from md_bench.study.three_ring import BUDGETS
 
 
@@ -70,3 +71,15 @@ def test_unfinished_runs_are_not_finished(tmp_path):
     spec.out.mkdir(parents=True)
     (spec.out / "run.json").write_text(json.dumps({"status": "running", "config": spec.config().to_dict()}))
     assert not sweep.finished(spec)
+
+
+def test_the_post_prefill_clock_starts_at_the_prefill_the_runs_were_trained_with(tmp_path):
+    """The mech budget's prefill comes from its preset (1000), not from the budget's own settings."""
+    for budget, prefill in (("mech", 1000), ("cpu", 1000), ("smoke", 300)):
+        request = sweep.SweepRequest(BUDGETS[budget], ["md", "dreamerv3", "dreamerv3_oracle"], [0, 1],
+                                     tmp_path / budget, task="three_ring_medium")
+        assert study_prefill(sweep.specs(request)) == prefill, budget
+    mixed = [spec for budget in ("mech", "smoke") for spec in sweep.specs(
+        sweep.SweepRequest(BUDGETS[budget], ["md"], [0], tmp_path / budget, task="three_ring_medium"))]
+    with pytest.raises(UserError, match="different prefills"):
+        study_prefill(mixed)
