@@ -236,7 +236,8 @@ def plot_curves(
             ax_ring.step(grid, reached_fraction(curves, ring, grid), where="post", color=colour, ls=dash,
                          lw=1.5)
     algo_handles = [Line2D([], [], color=_ALGO_COLOURS.get(a, colour_of(a)), lw=1.5,
-                           label=f"{_label(a)} ({len(c)} runs)") for a, c in rings.items()]
+                           label=f"{_label(a)} ({len(c)} run{'s' * (len(c) != 1)})")
+                    for a, c in rings.items()]
     ring_handles = [Line2D([], [], color=_GUIDE, ls=d, lw=1.5, label=f"ring {k}")
                     for k, d in ((2, "-"), (3, "--"))]
     for ax in (ax_ret, ax_ring):
@@ -437,10 +438,11 @@ def plot_ladder(per_run: Any, reference: str, budget: int) -> Figure:
             ax.hlines(median, x_of[arm] - 0.25, x_of[arm] + 0.25, color="black", lw=1.6,
                       linestyles="--" if open_median else "-", zorder=4)
         ax.axhline(budget, color=_GUIDE, ls=":", lw=0.9)
-        ax.set_xticks(range(len(arms)), [textwrap.fill(_label(a), 12) for a in arms], fontsize=7)
+        names = [textwrap.fill(_label(a), 12, break_long_words=False) for a in arms]
+        ax.set_xticks(range(len(arms)), names, fontsize=7)
         ax.set_xlim(-0.5, len(arms) - 0.5)
         ax.set_ylim(0, budget * 1.08)
-        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v / 1000:g}k"))
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v / 1000:g}k" if v else "0"))
         count = f"{len(seeds)} seed{'s' * (len(seeds) != 1)}"
         ax.set_title(f"reliable reach of ring {ring} ({count})", fontsize=9)
         ax.grid(axis="y", alpha=0.3, lw=0.5)
