@@ -26,7 +26,7 @@ import numpy as np
 import pandas as pd
 
 from md_bench.study.paired import Time, compare, paired_cells
-from md_bench.study.power import log_ratio_sd, power_rows
+from md_bench.study.power import informative_log_ratios, log_ratio_sd, power_rows
 from md_bench.study.reach import post_prefill_hits, reliable_reach, return_auc
 from md_bench.study.rundata import RunData, read_eval_episodes
 
@@ -70,8 +70,9 @@ def ladder_tables(runs: Sequence[RunData], prefill: int, budget: int, reference:
     """(per-run metrics, ladder rows) over the done runs that have evaluation episodes.
 
     The ladder has a row per (metric, arm) for every arm other than ``reference`` with at least one seed
-    paired with it; power is for the paired t-test on log-ratios at the observed spread (NaN under 2
-    untied pairs), as ``power.power_rows`` defines it.
+    paired with it; power is for the paired t-test on log-ratios at the observed spread, over the pairs with
+    at least one observed time (``power.informative_log_ratios``; NaN under 2 of them or at zero spread), as
+    ``power.power_rows`` defines it.
     """
     rows = [m for m in (run_metrics(run, prefill) for run in runs) if m is not None]
     per_run = pd.DataFrame(rows, columns=list(RUN_COLUMNS))
@@ -87,9 +88,9 @@ def ladder_tables(runs: Sequence[RunData], prefill: int, budget: int, reference:
             result = compare(_times(ref, metric), _times(mine, metric), horizon, n_boot=n_boot, seed=seed)
             if not result.seeds:
                 continue
-            sd = log_ratio_sd(result)
-            power = {r["ratio"]: r for r in power_rows(sd, len(result.seeds))} if (
-                math.isfinite(sd) and sd > 0 and len(result.seeds) >= 2) else {}
+            sd, informative = log_ratio_sd(result), informative_log_ratios(result).size
+            power = {r["ratio"]: r for r in power_rows(sd, informative)} if (
+                math.isfinite(sd) and sd > 0 and informative >= 2) else {}
 
             def cell(ratio: float, key: str, power: dict = power) -> Any:
                 return power[ratio][key] if ratio in power else float("nan")

@@ -19,19 +19,28 @@ from scipy import stats
 from md_bench.study.paired import PairedResult
 
 __all__ = [
-    "POWER_RATIOS", "log_ratio_sd", "paired_t_power", "power_rows", "seeds_for_power", "wilcoxon_power",
+    "POWER_RATIOS", "informative_log_ratios", "log_ratio_sd", "paired_t_power", "power_rows",
+    "seeds_for_power", "wilcoxon_power",
 ]
 
 #: Speedups the study's power is stated for: 2x, and the paper's "nearly 4.2x".
 POWER_RATIOS = (2.0, 4.2)
 
 
-def log_ratio_sd(result: PairedResult) -> float:
-    """Sample sd (ddof 1) of the per-seed log-ratios, bounds and ties taken as values; NaN under 2 pairs.
+def informative_log_ratios(result: PairedResult) -> np.ndarray:
+    """The per-seed log-ratios of the pairs with at least one observed time.
 
-    Censored pairs enter at their bounds, which shrinks the spread where many are censored.
+    A pair censored on both sides reads as log(h / h) = 0, the horizon over itself, not a measurement: it
+    is left out, where taking it as 0 would shrink the spread and overstate the power. One-sided bounds
+    enter at their bounds (which still shrinks the spread where many are censored).
     """
-    values = np.asarray(result.log_ratios, dtype=np.float64)
+    kept = [v for v, kind in zip(result.log_ratios, result.kinds, strict=True) if kind != "both_censored"]
+    return np.asarray(kept, dtype=np.float64)
+
+
+def log_ratio_sd(result: PairedResult) -> float:
+    """Sample sd (ddof 1) of ``informative_log_ratios``; NaN under 2 such pairs."""
+    values = informative_log_ratios(result)
     return float(np.std(values, ddof=1)) if values.size >= 2 else float("nan")
 
 

@@ -7,7 +7,14 @@ import pytest
 from scipy import stats
 
 from md_bench.study.paired import Time, compare
-from md_bench.study.power import log_ratio_sd, paired_t_power, power_rows, seeds_for_power, wilcoxon_power
+from md_bench.study.power import (
+    informative_log_ratios,
+    log_ratio_sd,
+    paired_t_power,
+    power_rows,
+    seeds_for_power,
+    wilcoxon_power,
+)
 
 
 def test_power_grows_with_seeds_and_with_the_speedup():
@@ -59,3 +66,17 @@ def test_power_rows_from_the_data_sd():
     assert rows[1]["seeds_for_target"] == seeds_for_power(4.2, sd)
     with pytest.raises(ValueError, match="at least 2 seeds"):
         paired_t_power(2.0, sd, 1)
+
+
+def test_pairs_censored_on_both_sides_do_not_shrink_the_spread():
+    logs = [0.2, 1.5, -0.4]
+    ref = {k: Time(1000.0 * math.exp(v)) for k, v in enumerate(logs)}
+    arm = {k: Time(1000.0) for k in range(3)}
+    ref[3], arm[3] = Time(5000.0, censored=True), Time(5000.0, censored=True)  # neither reached: log 0
+    r = compare(ref, arm, horizon=5000.0, n_boot=10)
+    assert r.kinds[3] == "both_censored" and len(r.seeds) == 4
+    np.testing.assert_allclose(informative_log_ratios(r), logs)
+    assert log_ratio_sd(r) == pytest.approx(np.std(logs, ddof=1))  # not the sd of [0.2, 1.5, -0.4, 0]
+    one = compare({0: Time(2000.0), 1: Time(5000.0, censored=True)},
+                  {0: Time(1000.0), 1: Time(5000.0, censored=True)}, horizon=5000.0, n_boot=10)
+    assert math.isnan(log_ratio_sd(one))  # one informative pair: no spread, so no power
