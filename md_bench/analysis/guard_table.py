@@ -43,9 +43,8 @@ def _ratio(row: dict[str, Any], top: str, bottom: str) -> float:
 
 
 def _last_eval(run: Run) -> float:
-    """The return of the run's last evaluation (eval.csv, read as every analysis reads it)."""
-    curve = read_run_curve(run, "eval")
-    return float(curve.sort_values("step", kind="stable")["return"].iloc[-1])
+    """The return of the run's last evaluation (eval.csv, read as every analysis reads it: sorted by step)."""
+    return float(read_run_curve(run, "eval")["return"].iloc[-1])
 
 
 def guard_rows(roots: list[Path], tasks: list[str] | None = None) -> pd.DataFrame:

@@ -126,6 +126,11 @@ def _label(algo: str) -> str:
     return _LABELS.get(algo, algo)
 
 
+def _flags(values: Any) -> np.ndarray:
+    """A censored column as bools, whether it holds bools or, read back from a CSV, the text True/False."""
+    return values.astype(str).str.lower().isin(("true", "1")).to_numpy()
+
+
 def plot_starts(rows: dict[str, Sequence[PooledSnapshot]], geometry: RingGeometry) -> Figure:
     """One row per algorithm, one column per snapshot: start positions over the field, in metres.
 
@@ -356,7 +361,7 @@ def plot_hitting_vs_difficulty(summary: Any, levels: Sequence[str], budget: int,
                 for level, group in mine.groupby("difficulty", sort=False):
                     if level not in x_of:
                         continue
-                    cens = group["censored"].astype(str).str.lower().isin(("true", "1")).to_numpy()
+                    cens = _flags(group["censored"])
                     steps = group["first_hit_step"].to_numpy(float)
                     xs = x_of[level] + dodge + rng.uniform(-0.3, 0.3, len(group)) * width
                     ax.scatter(xs[~cens], steps[~cens], s=9, color=colour, alpha=0.55, lw=0, zorder=2)
@@ -418,7 +423,7 @@ def plot_ladder(per_run: Any, reference: str, budget: int) -> Figure:
     seeds = sorted(set(int(s) for s in per_run["seed"]))
     for ax, ring in zip(axes, (2, 3), strict=True):
         value, cens = f"reach{ring}", f"reach{ring}_censored"
-        censored = per_run[cens].astype(str).str.lower().isin(("true", "1"))
+        censored = _flags(per_run[cens])
         steps = per_run[value].astype(float).where(~censored, float(budget))
         for seed in seeds:
             mine = per_run["seed"].astype(int) == seed
@@ -426,15 +431,15 @@ def plot_ladder(per_run: Any, reference: str, budget: int) -> Figure:
             ax.plot([x_of[per_run.at[i, "algo"]] for i in order], [steps[i] for i in order], color=_GUIDE,
                     lw=0.6, alpha=0.5, zorder=1)
         for arm in arms:
-            mine = per_run["algo"] == arm
+            mine = (per_run["algo"] == arm).to_numpy()  # every arm has a row: arms come from per_run
             colour = _ALGO_COLOURS.get(arm, colour_of(arm))
-            xs = np.full(int(mine.sum()), x_of[arm], dtype=float)
-            done, bound = (mine & ~censored)[mine].to_numpy(), (mine & censored)[mine].to_numpy()
-            ax.scatter(xs[done], steps[mine][done], s=16, color=colour, zorder=3)
-            ax.scatter(xs[bound], steps[mine][bound], s=22, marker="^", facecolor="none", edgecolor=colour,
-                       lw=0.9, zorder=3)
-            median = float(np.median(steps[mine])) if mine.any() else math.nan
-            open_median = 2 * int(censored[mine].sum()) >= int(mine.sum())
+            ys, bound = steps[mine].to_numpy(), censored[mine]
+            xs = np.full(ys.size, x_of[arm], dtype=float)
+            ax.scatter(xs[~bound], ys[~bound], s=16, color=colour, zorder=3)
+            ax.scatter(xs[bound], ys[bound], s=22, marker="^", facecolor="none", edgecolor=colour, lw=0.9,
+                       zorder=3)
+            median = float(np.median(ys))
+            open_median = 2 * int(bound.sum()) >= ys.size
             ax.hlines(median, x_of[arm] - 0.25, x_of[arm] + 0.25, color="black", lw=1.6,
                       linestyles="--" if open_median else "-", zorder=4)
         ax.axhline(budget, color=_GUIDE, ls=":", lw=0.9)
