@@ -10,6 +10,9 @@ Metrics per run (docs/study.md, "Reliable reach and paired statistics"):
 - **reliable reach** of ring 2 and ring 3 (primary): the first evaluation step from which every
   evaluation has at least 80% of its fixed-start episodes reaching the ring within 500 steps
   (``reach.reliable_reach``; env steps, prefill included, since no evaluation precedes the prefill's end);
+- **held reach** of rings 2 and 3 (secondary, declared before seeds 2-9 were seen): the first evaluation
+  step that starts ``HELD_STREAK`` (3) passing evaluations in a row (or the reliable reach, if earlier),
+  which a dip at the budget's end does not censor (``reliable_reach(streak=3)``);
 - the area under the evaluation-return curve (a mean return; paired difference to DreamerV3);
 - first hitting time by the training policy, on the post-prefill clock (secondary; luck-prone).
 
@@ -32,13 +35,16 @@ from md_bench.study.rundata import RunData, read_eval_episodes
 
 __all__ = ["LADDER_COLUMNS", "RUN_COLUMNS", "ladder_tables", "ladder_markdown", "run_metrics"]
 
-RUN_COLUMNS = ("algo", "seed", "reach2", "reach2_censored", "reach3", "reach3_censored", "auc",
+RUN_COLUMNS = ("algo", "seed", "reach2", "reach2_censored", "reach3", "reach3_censored", "held2",
+               "held2_censored", "held3", "held3_censored", "auc",
                "hit2_post", "hit2_censored", "hit3_post", "hit3_censored", "evaluations")
 LADDER_COLUMNS = ("metric", "arm", "runs", "pairs", "censored", "median_ratio", "wilcoxon_p", "km_median",
                   "rmst", "rmst_difference", "sd_log_ratio", "power_2x", "power_4.2x", "seeds_80_2x",
                   "seeds_80_4.2x")
 #: The metrics compared as times (smaller is better), with how a run's time is read.
-TIME_METRICS = ("reach2", "reach3", "hit2", "hit3")
+TIME_METRICS = ("reach2", "reach3", "held2", "held3", "hit2", "hit3")
+#: Passing evaluations in a row that make a held reach (every 1k env steps: the step and the next 2k).
+HELD_STREAK = 3
 
 
 def run_metrics(run: RunData, prefill: int) -> dict[str, Any] | None:
@@ -47,10 +53,11 @@ def run_metrics(run: RunData, prefill: int) -> dict[str, Any] | None:
     if evals.empty:
         return None
     row: dict[str, Any] = {"algo": run.algo, "seed": run.seed}
-    for ring in (2, 3):
-        reach = reliable_reach(evals, ring)
-        row[f"reach{ring}"] = reach.step if reach.step is not None else reach.last_step
-        row[f"reach{ring}_censored"] = reach.censored
+    for name, streak in (("reach", None), ("held", HELD_STREAK)):
+        for ring in (2, 3):
+            reach = reliable_reach(evals, ring, streak=streak)
+            row[f"{name}{ring}"] = reach.step if reach.step is not None else reach.last_step
+            row[f"{name}{ring}_censored"] = reach.censored
     row["auc"] = return_auc(evals)
     hits = post_prefill_hits(run.episodes, prefill, run.budget)
     for ring in (2, 3):
@@ -117,6 +124,8 @@ def ladder_tables(runs: Sequence[RunData], prefill: int, budget: int, reference:
 
 
 _METRIC_NAMES = {"reach2": "reliable reach, ring 2", "reach3": "reliable reach, ring 3",
+                 "held2": f"held reach, ring 2 (secondary: {HELD_STREAK} passing evaluations in a row)",
+                 "held3": f"held reach, ring 3 (secondary: {HELD_STREAK} passing evaluations in a row)",
                  "hit2": "first hit of ring 2 after the prefill (training)",
                  "hit3": "first hit of ring 3 after the prefill (training)", "auc": "evaluation-return area"}
 

@@ -13,6 +13,13 @@ last failing evaluation, so a dip resets it and the value cannot move earlier wi
 later (if a run went on past its budget and dipped). A run whose last evaluation fails is *censored*: its
 reach is "> the last evaluated step", a one-sided bound (``paired.Time(last_step, censored=True)``).
 
+*Held reach* (``streak=k``, a secondary metric): the earliest step that starts ``k`` passing evaluations in a
+row. It was declared after seeds 0-1 of the mech ladder and before seeds 2-9 were seen, because sustained
+reach turns a run into a censored one when a policy that passed for many evaluations dips at the very end
+(the oracle arm's seed 0: 8/8 from 16k to 22k, 5/8 at 28-30k). A later dip does not undo a streak, and a
+passing tail counts however short, as it does for sustained reach: held reach is never later than reliable
+reach, and is censored only where that is and no ``k`` passes in a row came earlier.
+
 Evaluation episodes come from ``eval_episodes.jsonl`` rows: ``step`` (env step of the evaluation),
 ``episode``, ``return``, ``ring2_step``/``ring3_step`` (step within the episode, from 1, of the first arrival
 in the ring; null or negative if never).
@@ -88,9 +95,12 @@ def ring_fractions(
 
 def reliable_reach(
     evals: pd.DataFrame, ring: int, threshold: float = 0.8, within: int = 500, offset: int = 0,
-    episodes: int | None = None,
+    episodes: int | None = None, streak: int | None = None,
 ) -> Reach:
     """The earliest evaluation step from which every evaluation has >= ``threshold`` reaching ``ring``.
+
+    With ``streak=k``: the earliest step that starts ``k`` evaluations in a row with >= ``threshold``, or
+    the sustained step if that is earlier (a passing tail shorter than ``k``).
 
     Steps are reported as ``step - offset`` (``offset`` = the prefill for the post-prefill clock; a reach
     at the first evaluation after the prefill is then 0, which a log-ratio cannot take). The fraction is
@@ -98,13 +108,19 @@ def reliable_reach(
     """
     if not 0 < threshold <= 1:
         raise ValueError(f"threshold must be in (0, 1], got {threshold!r}")
+    if streak is not None and streak < 1:
+        raise ValueError(f"streak must be at least 1, got {streak!r}")
     table, incomplete = ring_fractions(evals, ring, within, episodes)
     if table.empty:
         raise ValueError(f"no complete evaluation to measure the reach of ring {ring} on")
     steps = table["step"].to_numpy(dtype=np.int64) - int(offset)
     passed = table["fraction"].to_numpy(dtype=np.float64) >= threshold - 1e-9
     failed = np.nonzero(~passed)[0]
-    start = 0 if failed.size == 0 else int(failed[-1]) + 1
+    start = 0 if failed.size == 0 else int(failed[-1]) + 1  # the passing tail: sustained reach
+    if streak is not None and passed.size >= streak:  # np.convolve would swap a shorter input
+        runs = np.convolve(passed.astype(np.int64), np.ones(streak, dtype=np.int64), "valid")
+        full = np.nonzero(runs == streak)[0]
+        start = min(start, int(full[0])) if full.size else start
     step = int(steps[start]) if start < steps.size else None
     return Reach(int(ring), step, int(steps[-1]), int(steps.size), incomplete)
 

@@ -35,6 +35,10 @@ def test_reaches_ratios_and_censoring_by_hand(tmp_path):
     assert reach.loc[("dreamerv3", 0), "reach2"] == 4000
     assert not reach.loc[("dreamerv3", 0), "reach2_censored"]
     assert reach.loc[("dreamerv3", 2), "reach2"] == BUDGET and reach.loc[("dreamerv3", 2), "reach2_censored"]
+    # every evaluation passes from ``reach_from`` on, so the held reach (3 in a row) is the same step:
+    # 6k starts 6k, 7k, 8k; the run that never passes is censored for both
+    assert reach.loc[("dreamerv3", 1), "held2"] == 6000 and not reach.loc[("dreamerv3", 1), "held2_censored"]
+    assert reach.loc[("dreamerv3", 2), "held2_censored"]
     assert reach.loc[("arm", 1), "auc"] == 100.0
     # first hits after the 1,000-step prefill: the third episode hits ring 2 at step 1000 + 200
     assert reach.loc[("arm", 0), "hit2_post"] == 200 and not reach.loc[("arm", 0), "hit2_censored"]
@@ -42,11 +46,14 @@ def test_reaches_ratios_and_censoring_by_hand(tmp_path):
     # per-seed ratios 4000/2000, 6000/3000 and >= 8000/4000: the median is exactly 2 whatever the bound
     assert row["median_ratio"].startswith("2.00x") and row["pairs"] == "3"
     assert row["censored"] == "ref 1, arm 0 (both 0)"
+    held = table[(table["metric"] == "held2") & (table["arm"] == "arm")].iloc[0]
+    assert held["median_ratio"].startswith("2.00x") and held["censored"] == "ref 1, arm 0 (both 0)"
     ring3 = table[(table["metric"] == "reach3") & (table["arm"] == "arm")].iloc[0]
     assert ring3["censored"] == "ref 3, arm 3 (both 3)" and ring3["median_ratio"].startswith("1.00x")
     auc = table[table["metric"] == "auc"].iloc[0]
     assert auc["median_ratio"].startswith("+50.0 [+50.0, +50.0]")
     text = "\n".join(ladder_markdown(per_run, table, "dreamerv3", BUDGET, 1000))
+    assert "### held reach, ring 2 (secondary: 3 passing evaluations in a row)" in text
     assert "### reliable reach, ring 2" in text and "| arm | 3 | ref 1, arm 0 (both 0) | 2.00x" in text
 
 

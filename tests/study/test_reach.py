@@ -92,6 +92,30 @@ def test_an_incomplete_evaluation_is_left_out_and_counted():
     assert reliable_reach(pd.DataFrame(evals + again), ring=2).censored
 
 
+def test_held_reach_is_the_first_streak_and_a_final_dip_does_not_censor_it():
+    # passes at 2k, 4k-6k and 8k; 7k and 9k dip. Sustained reach is censored (9k fails); the first
+    # three passes in a row start at 4k; two in a row start at 4k too, one (any pass) at 2k
+    evals = _evals({1000: 0, 2000: 8, 3000: 5, 4000: 7, 5000: 8, 6000: 8, 7000: 4, 8000: 8, 9000: 3})
+    assert reliable_reach(evals, ring=2).censored
+    held = reliable_reach(evals, ring=2, streak=3)
+    assert (held.step, held.censored, held.last_step, held.evaluations) == (4000, False, 9000, 9)
+    assert reliable_reach(evals, ring=2, streak=2).step == 4000
+    assert reliable_reach(evals, ring=2, streak=1).step == 2000
+    assert reliable_reach(evals, ring=2, streak=4).censored  # no four in a row
+    # a passing tail shorter than the streak counts, as for sustained reach: held is never later than it
+    tail = reliable_reach(_evals({1000: 0, 2000: 8, 3000: 5, 4000: 8, 5000: 8}), ring=2, streak=3)
+    assert (tail.step, tail.censored) == (4000, False)
+    assert reliable_reach(_evals({1000: 8, 2000: 8}), ring=2, streak=3).step == 1000  # fewer evals than k
+    assert reliable_reach(_evals({1000: 8, 2000: 4}), ring=2, streak=3).censored
+    # a streak before the tail wins over it
+    early = _evals({1000: 8, 2000: 8, 3000: 8, 4000: 0, 5000: 8})
+    assert reliable_reach(early, ring=2, streak=3).step == 1000
+    # the offset shifts the held step like the sustained one
+    assert reliable_reach(evals, ring=2, streak=3, offset=1000).step == 3000
+    with pytest.raises(ValueError, match="streak"):
+        reliable_reach(evals, ring=2, streak=0)
+
+
 def test_no_evaluation_or_a_bad_threshold_is_an_error():
     with pytest.raises(ValueError, match="no complete evaluation"):
         reliable_reach(_evals({}), ring=2)
