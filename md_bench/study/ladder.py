@@ -77,9 +77,10 @@ def ladder_tables(runs: Sequence[RunData], prefill: int, budget: int, reference:
     """(per-run metrics, ladder rows) over the done runs that have evaluation episodes.
 
     The ladder has a row per (metric, arm) for every arm other than ``reference`` with at least one seed
-    paired with it; power is for the paired t-test on log-ratios at the observed spread, over the pairs with
-    at least one observed time (``power.informative_log_ratios``; NaN under 2 of them or at zero spread), as
-    ``power.power_rows`` defines it.
+    paired with it; power is for the paired t-test on log-ratios at the spread of the pairs with both times
+    observed (``power.log_ratio_sd``), stated for the pairs with at least one observed time
+    (``power.informative_log_ratios``; NaN under 2 exact pairs or at zero spread), as ``power.power_rows``
+    defines it.
     """
     rows = [m for m in (run_metrics(run, prefill) for run in runs) if m is not None]
     per_run = pd.DataFrame(rows, columns=list(RUN_COLUMNS))
@@ -149,7 +150,9 @@ def ladder_markdown(per_run: pd.DataFrame, table: pd.DataFrame, reference: str, 
              "together, the two-sided Wilcoxon signed-rank p, censoring (a censored time is a bound; >= / <= "
              "mark the cells a censored pair can move), Kaplan-Meier medians and restricted mean times up to "
              f"the budget ({budget:,} env steps; first hits: {budget - prefill:,} after the {prefill:,}-step "
-             "prefill). Power: a paired t-test on the log-ratios at their observed sd.", ""]
+             "prefill). Power: a paired t-test on the log-ratios, for the pairs with an observed time, at "
+             "the sd of the pairs with both times observed (n/a under two: bounds at the budget are not "
+             "values).", ""]
     for metric in (*TIME_METRICS, "auc"):
         rows = table[table["metric"] == metric]
         if rows.empty:

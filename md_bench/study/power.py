@@ -19,8 +19,8 @@ from scipy import stats
 from md_bench.study.paired import PairedResult
 
 __all__ = [
-    "POWER_RATIOS", "informative_log_ratios", "log_ratio_sd", "paired_t_power", "power_rows",
-    "seeds_for_power", "wilcoxon_power",
+    "POWER_RATIOS", "exact_log_ratios", "informative_log_ratios", "log_ratio_sd", "paired_t_power",
+    "power_rows", "seeds_for_power", "wilcoxon_power",
 ]
 
 #: Speedups the study's power is stated for: 2x, and the paper's "nearly 4.2x".
@@ -28,19 +28,29 @@ POWER_RATIOS = (2.0, 4.2)
 
 
 def informative_log_ratios(result: PairedResult) -> np.ndarray:
-    """The per-seed log-ratios of the pairs with at least one observed time.
+    """The per-seed log-ratios of the pairs with at least one observed time: the pairs a test can use.
 
-    A pair censored on both sides reads as log(h / h) = 0, the horizon over itself, not a measurement: it
-    is left out, where taking it as 0 would shrink the spread and overstate the power. One-sided bounds
-    enter at their bounds (which still shrinks the spread where many are censored).
+    A pair censored on both sides reads as log(h / h) = 0, the horizon over itself, not a measurement, and
+    the Wilcoxon test drops it as a tie. Their count is the seed count the power is stated for.
     """
     kept = [v for v, kind in zip(result.log_ratios, result.kinds, strict=True) if kind != "both_censored"]
     return np.asarray(kept, dtype=np.float64)
 
 
+def exact_log_ratios(result: PairedResult) -> np.ndarray:
+    """The per-seed log-ratios of the pairs where both times were observed: the ones that measure the spread.
+
+    A one-sided bound is not a value of the log-ratio: times censored at the budget sit together at it, and
+    taken at their bounds they shrink the spread and overstate the power (two pairs bounded at log(29/30)
+    and log(30/30) gave "power 1.00 for 2x" at two seeds).
+    """
+    kept = [v for v, kind in zip(result.log_ratios, result.kinds, strict=True) if kind == "exact"]
+    return np.asarray(kept, dtype=np.float64)
+
+
 def log_ratio_sd(result: PairedResult) -> float:
-    """Sample sd (ddof 1) of ``informative_log_ratios``; NaN under 2 such pairs."""
-    values = informative_log_ratios(result)
+    """Sample sd (ddof 1) of ``exact_log_ratios``; NaN under 2 such pairs."""
+    values = exact_log_ratios(result)
     return float(np.std(values, ddof=1)) if values.size >= 2 else float("nan")
 
 

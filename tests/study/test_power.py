@@ -8,6 +8,7 @@ from scipy import stats
 
 from md_bench.study.paired import Time, compare
 from md_bench.study.power import (
+    exact_log_ratios,
     informative_log_ratios,
     log_ratio_sd,
     paired_t_power,
@@ -80,3 +81,22 @@ def test_pairs_censored_on_both_sides_do_not_shrink_the_spread():
     one = compare({0: Time(2000.0), 1: Time(5000.0, censored=True)},
                   {0: Time(1000.0), 1: Time(5000.0, censored=True)}, horizon=5000.0, n_boot=10)
     assert math.isnan(log_ratio_sd(one))  # one informative pair: no spread, so no power
+
+
+def test_one_sided_bounds_count_for_the_seeds_but_not_for_the_spread():
+    # three exact pairs, then two pairs censored on one side at the budget: log(29/30) (arm censored,
+    # an upper bound) and log(30/30) = 0 (reference censored, a lower bound)
+    logs = [0.2, 1.5, -0.4]
+    ref = {k: Time(1000.0 * math.exp(v)) for k, v in enumerate(logs)}
+    arm = {k: Time(1000.0) for k in range(3)}
+    ref[3], arm[3] = Time(29_000.0), Time(30_000.0, censored=True)
+    ref[4], arm[4] = Time(30_000.0, censored=True), Time(30_000.0)
+    r = compare(ref, arm, horizon=30_000.0, n_boot=10)
+    assert r.kinds[3:] == ("arm_censored", "ref_censored")
+    np.testing.assert_allclose(exact_log_ratios(r), logs)
+    assert informative_log_ratios(r).size == 5  # the power is stated for five pairs
+    assert log_ratio_sd(r) == pytest.approx(np.std(logs, ddof=1))
+    # with the bounds alone the spread is n/a, where taking them as values gave sd 0.024 and power 1.00
+    bounds = compare({0: ref[3], 1: ref[4]}, {0: arm[3], 1: arm[4]}, horizon=30_000.0, n_boot=10)
+    assert informative_log_ratios(bounds).size == 2 and exact_log_ratios(bounds).size == 0
+    assert math.isnan(log_ratio_sd(bounds))
