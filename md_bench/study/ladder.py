@@ -10,7 +10,7 @@ Metrics per run (docs/study.md, "Reliable reach and paired statistics"):
 - **reliable reach** of ring 2 and ring 3 (primary): the first evaluation step from which every
   evaluation has at least 80% of its fixed-start episodes reaching the ring within 500 steps
   (``reach.reliable_reach``; env steps, prefill included, since no evaluation precedes the prefill's end);
-- **held reach** of rings 2 and 3 (secondary, declared before seeds 2-9 were seen): the first evaluation
+- **held reach** of rings 2 and 3 (secondary, declared after the first 7 runs): the first evaluation
   step that starts ``HELD_STREAK`` (3) passing evaluations in a row (or the reliable reach, if earlier),
   which a dip at the budget's end does not censor (``reliable_reach(streak=3)``);
 - the area under the evaluation-return curve (a mean return; paired difference to DreamerV3);

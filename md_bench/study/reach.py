@@ -14,11 +14,11 @@ later (if a run went on past its budget and dipped). A run whose last evaluation
 reach is "> the last evaluated step", a one-sided bound (``paired.Time(last_step, censored=True)``).
 
 *Held reach* (``streak=k``, a secondary metric): the earliest step that starts ``k`` passing evaluations in a
-row. It was declared after seeds 0-1 of the mech ladder and before seeds 2-9 were seen, because sustained
-reach turns a run into a censored one when a policy that passed for many evaluations dips at the very end
-(the oracle arm's seed 0: 8/8 from 16k to 22k, 5/8 at 28-30k). A later dip does not undo a streak, and a
-passing tail counts however short, as it does for sustained reach: held reach is never later than reliable
-reach, and is censored only where that is and no ``k`` passes in a row came earlier.
+row. It was declared when the mech ladder's first 7 runs had finished and before any other had, because
+sustained reach turns a run into a censored one when a policy that passed for many evaluations dips at the
+very end (the oracle arm's seed 0: 8/8 from 16k to 22k, 5/8 at 28-30k). A later dip does not undo a
+streak, and a passing tail counts however short, as it does for sustained reach: held reach is never later
+than reliable reach, and is censored only where that is and no ``k`` passes in a row came earlier.
 
 Evaluation episodes come from ``eval_episodes.jsonl`` rows: ``step`` (env step of the evaluation),
 ``episode``, ``return``, ``ring2_step``/``ring3_step`` (step within the episode, from 1, of the first arrival
