@@ -33,8 +33,7 @@ def informative_log_ratios(result: PairedResult) -> np.ndarray:
     A pair censored on both sides reads as log(h / h) = 0, the horizon over itself, not a measurement, and
     the Wilcoxon test drops it as a tie. Their count is the seed count the power is stated for.
     """
-    kept = [v for v, kind in zip(result.log_ratios, result.kinds, strict=True) if kind != "both_censored"]
-    return np.asarray(kept, dtype=np.float64)
+    return _log_ratios_of(result, {"exact", "ref_censored", "arm_censored"})
 
 
 def exact_log_ratios(result: PairedResult) -> np.ndarray:
@@ -44,7 +43,12 @@ def exact_log_ratios(result: PairedResult) -> np.ndarray:
     taken at their bounds they shrink the spread and overstate the power (two pairs bounded at log(29/30)
     and log(30/30) gave "power 1.00 for 2x" at two seeds).
     """
-    kept = [v for v, kind in zip(result.log_ratios, result.kinds, strict=True) if kind == "exact"]
+    return _log_ratios_of(result, {"exact"})
+
+
+def _log_ratios_of(result: PairedResult, kinds: set[str]) -> np.ndarray:
+    """The per-seed log-ratios of the pairs whose kind (``PairedResult.kinds``) is one of ``kinds``."""
+    kept = [v for v, kind in zip(result.log_ratios, result.kinds, strict=True) if kind in kinds]
     return np.asarray(kept, dtype=np.float64)
 
 
