@@ -24,7 +24,7 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Wedge  # noqa: E402
-from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from md_bench.analysis.palette import colour_of  # noqa: E402
 from md_bench.study.landscape import Landscape, ring_mask  # noqa: E402
@@ -34,10 +34,11 @@ from md_envs.three_ring.render import FLOOR_COLOURS  # noqa: E402
 
 __all__ = [
     "PooledSnapshot",
+    "censored_flags",
     "draw_field",
+    "label_of",
     "plot_curves",
     "plot_hitting_vs_difficulty",
-    "plot_ladder",
     "plot_landscape",
     "plot_starts",
     "start_positions",
@@ -122,11 +123,12 @@ def draw_field(ax: plt.Axes, geometry: RingGeometry, metres: tuple[bool, bool] =
 _LABELS = {**ALGO_NAMES, "expert": "expert", "random": "random"}
 
 
-def _label(algo: str) -> str:
+def label_of(algo: str) -> str:
+    """The name a figure shows for an algorithm or reference policy."""
     return _LABELS.get(algo, algo)
 
 
-def _flags(values: Any) -> np.ndarray:
+def censored_flags(values: Any) -> np.ndarray:
     """A censored column as bools, whether it holds bools or, read back from a CSV, the text True/False."""
     return values.astype(str).str.lower().isin(("true", "1")).to_numpy()
 
@@ -168,7 +170,7 @@ def plot_starts(rows: dict[str, Sequence[PooledSnapshot]], geometry: RingGeometr
                     zorder=5, bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "none", "alpha": 0.8})
             if c == 0:
                 seeds = f"{snap.seeds} seed{'s' if snap.seeds != 1 else ''}"
-                ax.set_ylabel(f"{_label(algo)} ({seeds})\ny (m)", fontsize=8)
+                ax.set_ylabel(f"{label_of(algo)} ({seeds})\ny (m)", fontsize=8)
             if r == n_rows - 1:
                 ax.set_xlabel("x (m)", fontsize=7)
     handles = [Line2D([], [], ls="", marker="o", color=colour, label=name)
@@ -231,17 +233,17 @@ def plot_curves(
         for x, y in curves:
             ax_ret.plot(x, y, color=colour, lw=0.5, alpha=0.3)
         ax_ret.plot(grid, _mean_curve(curves, grid), color=colour, lw=1.8,
-                    label=f"{_label(algo)} ({len(curves)} seed{'s' if len(curves) != 1 else ''})")
+                    label=f"{label_of(algo)} ({len(curves)} seed{'s' if len(curves) != 1 else ''})")
     for policy, value in reference_returns.items():
         ax_ret.axhline(value, color=_ALGO_COLOURS.get(policy, _GUIDE), ls="--", lw=0.9,
-                       label=f"{_label(policy)} (mean return {value:.0f})")
+                       label=f"{label_of(policy)} (mean return {value:.0f})")
     for algo, curves in rings.items():
         colour = _ALGO_COLOURS.get(algo, colour_of(algo))
         for ring, dash in ((2, "-"), (3, "--")):
             ax_ring.step(grid, reached_fraction(curves, ring, grid), where="post", color=colour, ls=dash,
                          lw=1.5)
     algo_handles = [Line2D([], [], color=_ALGO_COLOURS.get(a, colour_of(a)), lw=1.5,
-                           label=f"{_label(a)} ({len(c)} run{'s' * (len(c) != 1)})")
+                           label=f"{label_of(a)} ({len(c)} run{'s' * (len(c) != 1)})")
                     for a, c in rings.items()]
     ring_handles = [Line2D([], [], color=_GUIDE, ls=d, lw=1.5, label=f"ring {k}")
                     for k, d in ((2, "-"), (3, "--"))]
@@ -361,7 +363,7 @@ def plot_hitting_vs_difficulty(summary: Any, levels: Sequence[str], budget: int,
                 for level, group in mine.groupby("difficulty", sort=False):
                     if level not in x_of:
                         continue
-                    cens = _flags(group["censored"])
+                    cens = censored_flags(group["censored"])
                     steps = group["first_hit_step"].to_numpy(float)
                     xs = x_of[level] + dodge + rng.uniform(-0.3, 0.3, len(group)) * width
                     ax.scatter(xs[~cens], steps[~cens], s=9, color=colour, alpha=0.55, lw=0, zorder=2)
@@ -388,7 +390,7 @@ def plot_hitting_vs_difficulty(summary: Any, levels: Sequence[str], budget: int,
         ax.grid(axis="y", alpha=0.3, lw=0.5)
     axes[0].set_ylabel("env steps (log)")
     handles = [Line2D([], [], ls="", marker="D", color=_ALGO_COLOURS.get(a, colour_of(a)),
-                      markeredgecolor="black", markeredgewidth=0.5, label=_label(a)) for a in algos]
+                      markeredgecolor="black", markeredgewidth=0.5, label=label_of(a)) for a in algos]
     handles += [
         Line2D([], [], ls="", marker="D", markerfacecolor="white", markeredgecolor=_GUIDE,
                label="median censored (a lower bound)"),
@@ -403,65 +405,4 @@ def plot_hitting_vs_difficulty(summary: Any, levels: Sequence[str], budget: int,
     fig.suptitle("First hitting time against difficulty (median over seeds, 95% bootstrap CI; censored runs "
                  "count as the budget)", fontsize=9)
     fig.tight_layout(rect=(0, 0.14, 1, 0.95))
-    return fig
-
-
-def plot_ladder(per_run: Any, reference: str, budget: int) -> Figure:
-    """Reliable reach of rings 2 and 3 per seed and arm, each seed's arms joined: the pairs the ladder tests.
-
-    ``per_run`` is ``ladder_runs.csv`` (``algo``, ``seed``, ``reach<K>``, ``reach<K>_censored``). Arms are
-    categorical columns, ``reference`` first. A grey line joins one seed's values across the arms (the arms
-    share that seed's env starts and prefill, so a reader sees the paired differences the statistics use,
-    not two clouds). A filled dot is a measured reach; an open triangle at the budget a run whose reach was
-    not sustained by its end (censored: a lower bound). The black bar is the median over seeds, open when
-    half or more of the arm's seeds are censored (the median is then a bound).
-    """
-    algos = list(dict.fromkeys(per_run["algo"]))
-    arms = [reference, *[a for a in algos if a != reference]] if reference in algos else algos
-    x_of = {arm: i for i, arm in enumerate(arms)}
-    fig, axes = plt.subplots(1, 2, figsize=(max(8.0, 1.5 * len(arms) + 3.5), 4.2), sharey=True)
-    seeds = sorted(set(int(s) for s in per_run["seed"]))
-    for ax, ring in zip(axes, (2, 3), strict=True):
-        value, cens = f"reach{ring}", f"reach{ring}_censored"
-        censored = _flags(per_run[cens])
-        steps = per_run[value].astype(float).where(~censored, float(budget))
-        for seed in seeds:
-            mine = per_run["seed"].astype(int) == seed
-            order = sorted(per_run.index[mine], key=lambda i: x_of[per_run.at[i, "algo"]])
-            ax.plot([x_of[per_run.at[i, "algo"]] for i in order], [steps[i] for i in order], color=_GUIDE,
-                    lw=0.6, alpha=0.5, zorder=1)
-        for arm in arms:
-            mine = (per_run["algo"] == arm).to_numpy()  # every arm has a row: arms come from per_run
-            colour = _ALGO_COLOURS.get(arm, colour_of(arm))
-            ys, bound = steps[mine].to_numpy(), censored[mine]
-            xs = np.full(ys.size, x_of[arm], dtype=float)
-            ax.scatter(xs[~bound], ys[~bound], s=16, color=colour, zorder=3)
-            ax.scatter(xs[bound], ys[bound], s=22, marker="^", facecolor="none", edgecolor=colour, lw=0.9,
-                       zorder=3)
-            median = float(np.median(ys))
-            open_median = 2 * int(bound.sum()) >= ys.size
-            ax.hlines(median, x_of[arm] - 0.25, x_of[arm] + 0.25, color="black", lw=1.6,
-                      linestyles="--" if open_median else "-", zorder=4)
-        ax.axhline(budget, color=_GUIDE, ls=":", lw=0.9)
-        names = [textwrap.fill(_label(a), 12, break_long_words=False) for a in arms]
-        ax.set_xticks(range(len(arms)), names, fontsize=7)
-        ax.set_xlim(-0.5, len(arms) - 0.5)
-        ax.set_ylim(0, budget * 1.08)
-        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v / 1000:g}k" if v else "0"))
-        count = f"{len(seeds)} seed{'s' * (len(seeds) != 1)}"
-        ax.set_title(f"reliable reach of ring {ring} ({count})", fontsize=9)
-        ax.grid(axis="y", alpha=0.3, lw=0.5)
-    axes[0].set_ylabel("env steps")
-    handles = [
-        Line2D([], [], color=_GUIDE, lw=0.6, label="one seed across the arms (same env starts, prefill)"),
-        Line2D([], [], ls="", marker="o", color=_GUIDE, markersize=4, label="reach measured"),
-        Line2D([], [], ls="", marker="^", markerfacecolor="none", markeredgecolor=_GUIDE,
-               label="not sustained by the end (at the budget: a lower bound)"),
-        Line2D([], [], color="black", lw=1.6, label="median over seeds (dashed: half or more censored)"),
-        Line2D([], [], color=_GUIDE, ls=":", label=f"budget, {budget:,} env steps"),
-    ]
-    fig.legend(handles=handles, loc="lower center", ncol=2, fontsize=7, frameon=False)
-    fig.suptitle("The oracle ladder per seed. Reliable reach: the first evaluation from which on at least "
-                 "80% of the fixed-start\nepisodes (mode policy) reach the ring within 500 steps", fontsize=9)
-    fig.tight_layout(rect=(0, 0.2, 1, 0.93))
     return fig

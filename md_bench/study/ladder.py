@@ -33,7 +33,8 @@ from md_bench.study.power import informative_log_ratios, log_ratio_sd, power_row
 from md_bench.study.reach import post_prefill_hits, reliable_reach, return_auc
 from md_bench.study.rundata import RunData, read_eval_episodes
 
-__all__ = ["LADDER_COLUMNS", "RUN_COLUMNS", "ladder_tables", "ladder_markdown", "run_metrics"]
+__all__ = ["LADDER_COLUMNS", "RUN_COLUMNS", "TIME_METRICS", "ladder_markdown", "ladder_tables",
+           "metric_times", "run_metrics"]
 
 RUN_COLUMNS = ("algo", "seed", "reach2", "reach2_censored", "reach3", "reach3_censored", "held2",
                "held2_censored", "held3", "held3_censored", "auc",
@@ -66,7 +67,8 @@ def run_metrics(run: RunData, prefill: int) -> dict[str, Any] | None:
     return row
 
 
-def _times(frame: pd.DataFrame, metric: str) -> dict[int, Time]:
+def metric_times(frame: pd.DataFrame, metric: str) -> dict[int, Time]:
+    """Seed -> time of one metric in ``ladder_runs`` rows (``reach2`` ... ``hit3``), censoring kept."""
     value, censored = (f"{metric}_post", f"{metric}_censored") if metric.startswith("hit") else (
         metric, f"{metric}_censored")
     return {int(r["seed"]): Time(float(r[value]), bool(r[censored])) for _, r in frame.iterrows()}
@@ -93,7 +95,8 @@ def ladder_tables(runs: Sequence[RunData], prefill: int, budget: int, reference:
         horizon = float(budget - (prefill if metric.startswith("hit") else 0))
         for arm in arms:
             mine = per_run[per_run["algo"] == arm]
-            result = compare(_times(ref, metric), _times(mine, metric), horizon, n_boot=n_boot, seed=seed)
+            result = compare(metric_times(ref, metric), metric_times(mine, metric), horizon, n_boot=n_boot,
+                             seed=seed)
             if not result.seeds:
                 continue
             sd, informative = log_ratio_sd(result), informative_log_ratios(result).size
@@ -173,5 +176,9 @@ def ladder_markdown(per_run: pd.DataFrame, table: pd.DataFrame, reference: str, 
                              f"{r['wilcoxon_p']} | {r['km_median']} | {r['rmst']} | {r['rmst_difference']} | "
                              f"{power} | {need} |")
         lines.append("")
+    lines += ["Figures: `ladder.png` (each pair's ratio t_reference / t_arm per seed on a log scale, "
+              "censored pairs as the bounds they are, and each seed's return-area difference), "
+              "`evaluation.png` (the evaluation curves these metrics read: mean return and the fraction of "
+              "fixed starts reaching rings 2 and 3, against the 80% threshold).", ""]
     return lines
 

@@ -43,6 +43,7 @@ __all__ = [
     "kaplan_meier",
     "km_median",
     "paired_cells",
+    "paired_log_ratios",
     "rmst",
     "wilcoxon_p",
 ]
@@ -240,6 +241,15 @@ def _pairs(ref: Mapping[int, Time], arm: Mapping[int, Time], horizon: float) -> 
     return {"seeds": np.array(seeds, dtype=np.int64), "ref": r, "arm": a, "ref_censored": rc,
             "arm_censored": ac, "both": both, "log": log, "log_lo": log_lo, "log_hi": log_hi, "diff": diff,
             "diff_lo": diff_lo, "diff_hi": diff_hi, "kinds": kinds}
+
+
+def paired_log_ratios(
+    ref: Mapping[int, Time], arm: Mapping[int, Time]
+) -> tuple[tuple[int, ...], tuple[float, ...], tuple[str, ...]]:
+    """(seeds, log-ratios, kinds) of the pairs, exactly as ``compare`` takes them, for figures."""
+    p = _pairs(ref, arm, 1.0)  # the horizon only restricts times, which are not returned here
+    return (tuple(int(s) for s in p["seeds"]), tuple(float(v) for v in p["log"]),
+            tuple(str(k) for k in p["kinds"]))
 
 
 def compare(

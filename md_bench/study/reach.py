@@ -36,7 +36,8 @@ import pandas as pd
 from md_bench.study.hitting import RINGS
 from md_bench.study.paired import Bounded, Time, format_steps
 
-__all__ = ["Reach", "format_reach", "post_prefill_hits", "reliable_reach", "return_auc", "ring_fractions"]
+__all__ = ["Reach", "eval_returns", "format_reach", "post_prefill_hits", "reliable_reach", "return_auc",
+           "ring_fractions"]
 
 
 @dataclass(frozen=True)
@@ -125,15 +126,22 @@ def reliable_reach(
     return Reach(int(ring), step, int(steps[-1]), int(steps.size), incomplete)
 
 
+def eval_returns(evals: pd.DataFrame, episodes: int | None = None) -> pd.Series:
+    """The mean return of each complete evaluation, indexed by its env step (sorted)."""
+    rows, _ = _complete(evals, episodes)
+    if rows.empty:
+        return pd.Series(dtype=np.float64)
+    return rows.groupby("step", sort=True)["return"].mean()
+
+
 def return_auc(evals: pd.DataFrame, episodes: int | None = None) -> float:
     """Area under the mean evaluation return over env steps (trapezoid) over the step span: a mean return.
 
     One evaluation gives its mean return; none gives NaN. Incomplete evaluations are left out.
     """
-    rows, _ = _complete(evals, episodes)
-    if rows.empty:
+    curve = eval_returns(evals, episodes)
+    if curve.empty:
         return float("nan")
-    curve = rows.groupby("step", sort=True)["return"].mean()
     x = curve.index.to_numpy(dtype=np.float64)
     y = curve.to_numpy(dtype=np.float64)
     if x.size == 1:

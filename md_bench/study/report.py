@@ -36,7 +36,7 @@ from md_bench.study.ladder import ladder_markdown, ladder_tables
 from md_bench.study.landscape import GATEWAY_RADIUS, Landscape, landscape_of, landscape_rows
 from md_bench.study.precondition_summary import precondition_markdown, precondition_of
 from md_bench.study.references import POLICIES, ReferenceRollout, run_reference
-from md_bench.study.rundata import RunData, read_run
+from md_bench.study.rundata import RunData, read_eval_episodes, read_run
 from md_bench.study.three_ring import ALGO_NAMES, LEVELS, REFERENCE_ALGO, StudyBudget
 from md_bench.training.run_dir import atomic_write_text
 from md_envs.three_ring.geometry import RingGeometry
@@ -376,7 +376,8 @@ def write_report(budget: StudyBudget, specs: Sequence[RunSpec], out: Path, comma
 
     None (nothing written) when none of the runs is done.
     """
-    from md_bench.study.figures import plot_curves, plot_ladder, plot_landscape, plot_starts
+    from md_bench.study.figures import plot_curves, plot_landscape, plot_starts
+    from md_bench.study.ladder_figures import evaluation_frame, plot_evaluation, plot_ladder
 
     out = Path(out)
     task = LEVELS[level].task
@@ -429,8 +430,11 @@ def write_report(budget: StudyBudget, specs: Sequence[RunSpec], out: Path, comma
         for name, frame in (("ladder_runs.csv", per_run), ("ladder.csv", ladder)):
             atomic_write_text(out / name, frame.to_csv(index=False))
             extra_files.append(out / name)
-        _save_png(plot_ladder(per_run, REFERENCE_ALGO, steps), out / "ladder.png")
-        extra_files.append(out / "ladder.png")
+        _save_png(plot_ladder(per_run, ladder, REFERENCE_ALGO, steps), out / "ladder.png")
+        evaluated = {algo: [evaluation_frame(read_eval_episodes(run.path / "eval_episodes.jsonl"))
+                            for run in runs if run.algo == algo] for algo in dict.fromkeys(per_run["algo"])}
+        _save_png(plot_evaluation(evaluated, steps), out / "evaluation.png")
+        extra_files += [out / "ladder.png", out / "evaluation.png"]
     by_algo = {algo: [run for run in runs if run.algo == algo] for algo in algos}
     starts = {algo: pooled_snapshots(mine, budget.snapshots, geometry) for algo, mine in by_algo.items()}
     _save_png(plot_starts({a: s for a, s in starts.items() if s} or {"no snapshots": []}, geometry),

@@ -5,14 +5,12 @@ import math
 import matplotlib.image
 import numpy as np
 import pandas as pd
-from matplotlib.collections import LineCollection, PathCollection
 
 import md_envs
 from md_bench.study.figures import (
     PooledSnapshot,
     plot_curves,
     plot_hitting_vs_difficulty,
-    plot_ladder,
     plot_starts,
     start_positions,
 )
@@ -135,26 +133,3 @@ def test_landscape_has_one_colour_scale_per_quantity_and_replayed_starts_sit_on_
     fig = plot_starts({"md": snaps}, RingGeometry())
     order = [c.get_zorder() for c in fig.axes[0].collections if len(c.get_offsets()) == 2]
     assert order == sorted(order) and len(order) == 2  # generated first, replayed over them
-
-
-def test_ladder_figure_joins_each_seed_and_draws_censored_reach_as_bounds(tmp_path):
-    rows = [("md", 0, 23000, False), ("dreamerv3", 0, 19000, False), ("md", 1, 30000, True),
-            ("dreamerv3", 1, 12000, False), ("md", 2, 8000, False), ("dreamerv3", 2, 30000, True),
-            ("md_literal", 0, 30000, True)]
-    per_run = pd.DataFrame([{"algo": a, "seed": s, "reach2": r, "reach2_censored": c, "reach3": 30000,
-                             "reach3_censored": True} for a, s, r, c in rows])
-    fig = plot_ladder(per_run, "dreamerv3", 30000)
-    ring2, ring3 = fig.axes
-    assert [t.get_text() for t in ring2.get_xticklabels()] == ["DreamerV3", "Mind Dreamer", "md_literal"]
-    seed_lines = [line for line in ring2.get_lines() if len(line.get_xdata()) > 1 and line.get_alpha() == 0.5]
-    joined = sorted((tuple(line.get_xdata()), tuple(line.get_ydata())) for line in seed_lines)
-    assert joined == [((0, 1), (12000.0, 30000.0)), ((0, 1), (30000.0, 8000.0)),
-                      ((0, 1, 2), (19000.0, 23000.0, 30000.0))]  # reference first; censored at the budget
-    bars = [c.get_segments()[0] for c in ring2.collections if isinstance(c, LineCollection)]
-    medians = {round(float(seg[:, 0].mean())): float(seg[0, 1]) for seg in bars if seg[0, 1] == seg[1, 1]}
-    assert medians == {0: 19000.0, 1: 23000.0, 2: 30000.0}  # censored seeds count as the budget
-    hollow = [c for c in ring2.collections if isinstance(c, PathCollection) and c.get_facecolor().size == 0]
-    assert sum(len(c.get_offsets()) for c in hollow) == 3  # md 1, dreamerv3 2, md_literal 0: lower bounds
-    assert "3 seeds" in ring2.get_title() and "ring 3" in ring3.get_title()
-    fig.savefig(tmp_path / "ladder.png")
-    assert matplotlib.image.imread(tmp_path / "ladder.png").shape[2] in (3, 4)
