@@ -28,13 +28,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from md_bench.study.paired import Time, compare, paired_cells
+from md_bench.study.paired import Bounded, Time, compare, format_steps, paired_cells
 from md_bench.study.power import informative_log_ratios, log_ratio_sd, power_rows
 from md_bench.study.reach import post_prefill_hits, reliable_reach, return_auc
 from md_bench.study.rundata import RunData, read_eval_episodes
 
 __all__ = ["LADDER_COLUMNS", "RUN_COLUMNS", "TIME_METRICS", "ladder_markdown", "ladder_tables",
-           "metric_times", "run_metrics"]
+           "metric_times", "per_seed_markdown", "run_metrics"]
 
 RUN_COLUMNS = ("algo", "seed", "reach2", "reach2_censored", "reach3", "reach3_censored", "held2",
                "held2_censored", "held3", "held3_censored", "auc",
@@ -142,6 +142,37 @@ def _num(value: Any, digits: int = 2) -> str:
     return "n/a" if not math.isfinite(v) else f"{v:.{digits}f}"
 
 
+def _reach_cell(row: Any, metric: str) -> str:
+    steps = format_steps(Bounded(float(row[metric])))
+    return f"> {steps}" if bool(row[f"{metric}_censored"]) else steps
+
+
+def per_seed_markdown(per_run: pd.DataFrame, reference: str) -> list[str]:
+    """A row per seed, a column per arm (``reference`` first): reliable and held reach, the return area.
+
+    A censored reach reads "> 30k" (not sustained, or not held, by the last evaluation); "-": no run.
+    """
+    if per_run.empty:
+        return []
+    algos = list(dict.fromkeys(per_run["algo"]))
+    arms = [reference, *[a for a in algos if a != reference]] if reference in algos else algos
+    index = {(r["algo"], int(r["seed"])): r for r in per_run.to_dict("records")}
+    lines = ["### per seed", "",
+             "Reliable reach of ring 2 / ring 3; held reach of ring 2 / ring 3; the evaluation-return area "
+             "(the mean evaluation return over the run). \"> 30k\": not reached by that definition within "
+             "the budget.", "",
+             "| seed | " + " | ".join(f"`{a}`" for a in arms) + " |", "|---|" + "---|" * len(arms)]
+    for seed in sorted({int(s) for s in per_run["seed"]}):
+        cells = []
+        for arm in arms:
+            r = index.get((arm, seed))
+            cells.append("-" if r is None else (
+                f"{_reach_cell(r, 'reach2')} / {_reach_cell(r, 'reach3')}; held {_reach_cell(r, 'held2')} / "
+                f"{_reach_cell(r, 'held3')}; area {float(r['auc']):.1f}"))
+        lines.append(f"| {seed} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
+
+
 def ladder_markdown(per_run: pd.DataFrame, table: pd.DataFrame, reference: str, budget: int,
                     prefill: int) -> list[str]:
     """The ladder as markdown lines: per metric, each arm's paired ratio to ``reference`` and power."""
@@ -176,6 +207,7 @@ def ladder_markdown(per_run: pd.DataFrame, table: pd.DataFrame, reference: str, 
                              f"{r['wilcoxon_p']} | {r['km_median']} | {r['rmst']} | {r['rmst_difference']} | "
                              f"{power} | {need} |")
         lines.append("")
+    lines += per_seed_markdown(per_run, reference)
     lines += ["Figures: `ladder.png` (each pair's ratio t_reference / t_arm per seed on a log scale, "
               "censored pairs as the bounds they are, and each seed's return-area difference), "
               "`evaluation.png` (the evaluation curves these metrics read: mean return and the fraction of "

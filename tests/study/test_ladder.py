@@ -4,7 +4,7 @@ import json
 
 import pandas as pd
 
-from md_bench.study.ladder import ladder_markdown, ladder_tables
+from md_bench.study.ladder import ladder_markdown, ladder_tables, per_seed_markdown
 from md_bench.study.rundata import RunData
 
 BUDGET, EPISODES = 8000, 4
@@ -55,6 +55,12 @@ def test_reaches_ratios_and_censoring_by_hand(tmp_path):
     text = "\n".join(ladder_markdown(per_run, table, "dreamerv3", BUDGET, 1000))
     assert "### held reach, ring 2 (secondary: 3 passing evaluations in a row)" in text
     assert "### reliable reach, ring 2" in text and "| arm | 3 | ref 1, arm 0 (both 0) | 2.00x" in text
+    # the per-seed table: reference first, censored reaches as "> budget", a missing run as "-"
+    assert "| seed | `dreamerv3` | `arm` |" in text
+    assert "| 0 | 4k / > 8k; held 4k / > 8k; area 50.0 | 2k / > 8k; held 2k / > 8k; area 100.0 |" in text
+    assert "| 2 | > 8k / > 8k; held > 8k / > 8k; area 50.0 | 4k / > 8k; held 4k / > 8k; area 100.0 |" in text
+    partial = per_run[~((per_run["algo"] == "arm") & (per_run["seed"] == 2))]
+    assert "| 2 | > 8k / > 8k; held > 8k / > 8k; area 50.0 | - |" in per_seed_markdown(partial, "dreamerv3")
 
 
 def test_runs_without_evaluation_episodes_give_no_ladder(tmp_path):
