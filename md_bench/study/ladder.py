@@ -28,22 +28,35 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from md_bench.study.paired import Bounded, Time, compare, format_steps, paired_cells
+from md_bench.study.paired import (
+    Bounded,
+    PairedResult,
+    Time,
+    compare,
+    format_p,
+    format_steps,
+    holm_adjust,
+    paired_cells,
+)
 from md_bench.study.power import informative_log_ratios, log_ratio_sd, power_rows
 from md_bench.study.reach import post_prefill_hits, reliable_reach, return_auc
 from md_bench.study.rundata import RunData, read_eval_episodes
 
 __all__ = ["LADDER_COLUMNS", "RUN_COLUMNS", "TIME_METRICS", "ladder_markdown", "ladder_tables",
-           "metric_times", "per_seed_markdown", "run_metrics"]
+           "metric_times", "per_seed_markdown", "run_metrics", "verdict"]
 
 RUN_COLUMNS = ("algo", "seed", "reach2", "reach2_censored", "reach3", "reach3_censored", "held2",
                "held2_censored", "held3", "held3_censored", "auc",
                "hit2_post", "hit2_censored", "hit3_post", "hit3_censored", "evaluations")
-LADDER_COLUMNS = ("metric", "arm", "runs", "pairs", "censored", "median_ratio", "wilcoxon_p", "km_median",
-                  "rmst", "rmst_difference", "sd_log_ratio", "power_2x", "power_4.2x", "seeds_80_2x",
-                  "seeds_80_4.2x")
+LADDER_COLUMNS = ("metric", "arm", "runs", "pairs", "censored", "median_ratio", "wilcoxon_p", "holm_p",
+                  "verdict", "km_median", "rmst", "rmst_difference", "sd_log_ratio", "power_2x", "power_4.2x",
+                  "seeds_80_2x", "seeds_80_4.2x")
 #: The metrics compared as times (smaller is better), with how a run's time is read.
 TIME_METRICS = ("reach2", "reach3", "held2", "held3", "hit2", "hit3")
+#: The primary metrics (issue 25): each is one family for Holm's correction over the arms, and gets a verdict.
+PRIMARY_METRICS = ("reach2", "reach3")
+#: The family-wise error rate of the verdicts (declared 2026-12-21, before seeds 4-9 of the mech ladder ran).
+ALPHA = 0.05
 #: Passing evaluations in a row that make a held reach (every 1k env steps: the step and the next 2k).
 HELD_STREAK = 3
 
@@ -91,6 +104,7 @@ def ladder_tables(runs: Sequence[RunData], prefill: int, budget: int, reference:
         return per_run, pd.DataFrame(columns=list(LADDER_COLUMNS))
     ref = per_run[per_run["algo"] == reference]
     arms = [a for a in dict.fromkeys(per_run["algo"]) if a != reference]
+    results: dict[tuple[str, str], PairedResult] = {}
     for metric in TIME_METRICS:
         horizon = float(budget - (prefill if metric.startswith("hit") else 0))
         for arm in arms:
@@ -106,6 +120,8 @@ def ladder_tables(runs: Sequence[RunData], prefill: int, budget: int, reference:
             def cell(ratio: float, key: str, power: dict = power) -> Any:
                 return power[ratio][key] if ratio in power else float("nan")
 
+            if metric in PRIMARY_METRICS:
+                results[(metric, arm)] = result
             out.append({"metric": metric, "arm": arm, "runs": len(mine), **paired_cells(result),
                         "sd_log_ratio": sd, "power_2x": cell(2.0, "power_t"),
                         "power_4.2x": cell(4.2, "power_t"), "seeds_80_2x": cell(2.0, "seeds_for_target"),
@@ -124,7 +140,38 @@ def ladder_tables(runs: Sequence[RunData], prefill: int, budget: int, reference:
                     "median_ratio": f"{diff.mean():+.1f} [{lo:+.1f}, {hi:+.1f}] (mean difference)",
                     "censored": "-", "wilcoxon_p": "-", "km_median": "-", "rmst": "-",
                     "rmst_difference": "-"})
+    verdicts = _verdicts(results)
+    for row in out:
+        row["holm_p"], row["verdict"] = verdicts.get((row["metric"], row["arm"]), ("-", "-"))
     return per_run, pd.DataFrame(out, columns=list(LADDER_COLUMNS))
+
+
+def verdict(result: PairedResult, holm_p: float, alpha: float = ALPHA) -> str:
+    """The declared reading of one primary row: faster, slower, undetermined, or no detectable difference.
+
+    Faster (slower) needs Holm's p under ``alpha`` and a median ratio above (below) 1 that its bounds
+    cannot move across 1: an exact or ``>=`` median above 1 (an exact or ``<=`` one below).
+    """
+    pairs = len(result.seeds)
+    if not (math.isfinite(holm_p) and holm_p < alpha):
+        return f"no detectable difference at {pairs} pairs"
+    median = result.median_ratio.value
+    if median.value > 1 and median.side in ("exact", "lower"):
+        return "arm faster"
+    if median.value < 1 and median.side in ("exact", "upper"):
+        return "arm slower"
+    return "undetermined (the bounds allow either side of 1)"
+
+
+def _verdicts(results: dict[tuple[str, str], PairedResult]) -> dict[tuple[str, str], tuple[str, str]]:
+    """(metric, arm) -> (Holm p over the arms of that metric, verdict), for the primary metrics."""
+    out = {}
+    for metric in PRIMARY_METRICS:
+        keys = [k for k in results if k[0] == metric]
+        adjusted = holm_adjust(np.array([results[k].wilcoxon_p for k in keys]))
+        for key, p in zip(keys, adjusted, strict=True):
+            out[key] = (format_p(float(p)), verdict(results[key], float(p)))
+    return out
 
 
 _METRIC_NAMES = {"reach2": "reliable reach, ring 2", "reach3": "reliable reach, ring 3",
@@ -186,7 +233,13 @@ def ladder_markdown(per_run: pd.DataFrame, table: pd.DataFrame, reference: str, 
              f"the budget ({budget:,} env steps; first hits: {budget - prefill:,} after the {prefill:,}-step "
              "prefill). Power: a paired t-test on the log-ratios, for the pairs with an observed time, at "
              "the sd of the pairs with both times observed (n/a under two: bounds at the budget are not "
-             "values).", ""]
+             "values).", "",
+             "The verdict (declared 2026-12-21, before seeds 4-9 of the mech ladder): reliable reach of "
+             "ring 2 and, separately, ring 3 are the primary metrics; in each, Holm's correction runs over "
+             f"the arms, and an arm is *faster* (*slower*) when its Holm p is under {ALPHA} and its median "
+             "ratio is above (below) 1 in a way its bounds cannot move across 1. Otherwise there is no "
+             "detectable difference at that many pairs. Held reach, first hits and the return area are "
+             "secondary: reported, not corrected, not a verdict.", ""]
     for metric in (*TIME_METRICS, "auc"):
         rows = table[table["metric"] == metric]
         if rows.empty:
@@ -196,16 +249,19 @@ def ladder_markdown(per_run: pd.DataFrame, table: pd.DataFrame, reference: str, 
             lines += ["| arm | pairs | arm - reference: mean [95% CI] |", "|---|---|---|"]
             lines += [f"| {r.arm} | {r.pairs} | {r.median_ratio} |" for r in rows.itertuples()]
         else:
-            lines += ["| arm | pairs | censored | median ratio [95% CI] | Wilcoxon p | KM median | "
-                      "restricted mean | restricted difference | power 2x / 4.2x | seeds for 80%: 2x / 4.2x "
-                      "|",
-                      "|---|---|---|---|---|---|---|---|---|---|"]
+            primary = metric in PRIMARY_METRICS
+            extra = " Holm p | verdict |" if primary else ""
+            lines += ["| arm | pairs | censored | median ratio [95% CI] | Wilcoxon p |" + extra
+                      + " KM median | restricted mean | restricted difference | power 2x / 4.2x | "
+                      "seeds for 80%: 2x / 4.2x |",
+                      "|---|---|---|---|---|" + "---|---|" * primary + "---|---|---|---|---|"]
             for r in table[table["metric"] == metric].to_dict("records"):
                 power = f"{_num(r['power_2x'])} / {_num(r['power_4.2x'])}"
                 need = f"{_num(r['seeds_80_2x'], 0)} / {_num(r['seeds_80_4.2x'], 0)}"
+                cells = f" {r['holm_p']} | {r['verdict']} |" if primary else ""
                 lines.append(f"| {r['arm']} | {r['pairs']} | {r['censored']} | {r['median_ratio']} | "
-                             f"{r['wilcoxon_p']} | {r['km_median']} | {r['rmst']} | {r['rmst_difference']} | "
-                             f"{power} | {need} |")
+                             f"{r['wilcoxon_p']} |{cells} {r['km_median']} | {r['rmst']} | "
+                             f"{r['rmst_difference']} | {power} | {need} |")
         lines.append("")
     lines += per_seed_markdown(per_run, reference)
     lines += ["Figures: `ladder.png` (each pair's ratio t_reference / t_arm per seed on a log scale, "

@@ -40,6 +40,7 @@ __all__ = [
     "format_p",
     "format_ratio",
     "format_steps",
+    "holm_adjust",
     "kaplan_meier",
     "km_median",
     "paired_cells",
@@ -180,6 +181,21 @@ def wilcoxon_p(values: np.ndarray) -> tuple[float, str, int]:
         method = name = "asymptotic"
     result = stats.wilcoxon(d, zero_method="wilcox", alternative="two-sided", method=method)
     return float(result.pvalue), name, n
+
+
+def holm_adjust(pvalues: np.ndarray) -> np.ndarray:
+    """Holm's step-down adjusted p-values (family-wise error), in the input's order; NaN counts as 1.
+
+    A NaN p (every pair tied: no evidence either way) enters the family as 1, so it never makes another
+    arm's adjusted p smaller than it would be without it.
+    """
+    p = np.nan_to_num(np.asarray(pvalues, dtype=np.float64), nan=1.0)
+    m = p.size
+    order = np.argsort(p, kind="stable")
+    adjusted = np.maximum.accumulate(np.minimum(1.0, (m - np.arange(m)) * p[order]))
+    out = np.empty(m)
+    out[order] = adjusted
+    return out
 
 
 def kaplan_meier(times: np.ndarray, censored: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -4,7 +4,8 @@ import json
 
 import pandas as pd
 
-from md_bench.study.ladder import ladder_markdown, ladder_tables, per_seed_markdown
+from md_bench.study.ladder import ladder_markdown, ladder_tables, per_seed_markdown, verdict
+from md_bench.study.paired import Time, compare
 from md_bench.study.rundata import RunData
 
 BUDGET, EPISODES = 8000, 4
@@ -48,6 +49,9 @@ def test_reaches_ratios_and_censoring_by_hand(tmp_path):
     assert row["censored"] == "ref 1, arm 0 (both 0)"
     held = table[(table["metric"] == "held2") & (table["arm"] == "arm")].iloc[0]
     assert held["median_ratio"].startswith("2.00x") and held["censored"] == "ref 1, arm 0 (both 0)"
+    # one arm: Holm's p is the Wilcoxon p (exact, 3 pairs: 0.250), too few pairs for a verdict
+    assert row["holm_p"] == "0.250" and row["verdict"] == "no detectable difference at 3 pairs"
+    assert held["holm_p"] == "-" and held["verdict"] == "-"  # secondary: no verdict
     ring3 = table[(table["metric"] == "reach3") & (table["arm"] == "arm")].iloc[0]
     assert ring3["censored"] == "ref 3, arm 3 (both 3)" and ring3["median_ratio"].startswith("1.00x")
     auc = table[table["metric"] == "auc"].iloc[0]
@@ -69,3 +73,22 @@ def test_runs_without_evaluation_episodes_give_no_ladder(tmp_path):
     per_run, table = ladder_tables([run], prefill=1000, budget=BUDGET)
     assert per_run.empty and table.empty
     assert ladder_markdown(per_run, table, "dreamerv3", BUDGET, 1000) == []
+
+
+def test_the_verdict_needs_holm_under_alpha_and_a_median_its_bounds_cannot_move_across_one():
+    six = range(6)  # 6 pairs, all one sign: the exact two-sided Wilcoxon p is 2 / 2**6 = 0.03125
+    faster = compare({s: Time(20000.0) for s in six}, {s: Time(10000.0) for s in six}, 30000.0, n_boot=100)
+    assert faster.wilcoxon_p == 0.03125
+    assert verdict(faster, faster.wilcoxon_p) == "arm faster"
+    assert verdict(faster, 0.0625) == "no detectable difference at 6 pairs"  # Holm over two such arms
+    bound = compare({s: Time(30000.0, True) for s in six}, {s: Time(10000.0) for s in six}, 30000.0,
+                    n_boot=100)  # the reference never got there: >= 3x on every pair, still faster
+    assert verdict(bound, bound.wilcoxon_p) == "arm faster"
+    slower = compare({s: Time(10000.0) for s in six}, {s: Time(30000.0, True) for s in six}, 30000.0,
+                     n_boot=100)
+    assert verdict(slower, slower.wilcoxon_p) == "arm slower"
+    # a median the bounds can move either way: 3 pairs >= 2x (reference censored), 3 pairs <= 1/2x
+    mixed = compare({s: Time(30000.0, True) if s < 3 else Time(10000.0) for s in six},
+                    {s: Time(15000.0) if s < 3 else Time(20000.0, True) for s in six}, 30000.0, n_boot=100)
+    assert mixed.median_ratio.value.side == "both"
+    assert verdict(mixed, 0.01).startswith("undetermined")

@@ -17,6 +17,7 @@ from md_bench.study.paired import (
     format_p,
     format_ratio,
     format_steps,
+    holm_adjust,
     kaplan_meier,
     km_median,
     paired_cells,
@@ -196,3 +197,11 @@ def test_cells_mark_every_bound():
     assert cells["pairs"] == "3" and cells["censored"] == "ref 1, arm 0 (both 0)"
     assert cells["median_ratio"].startswith("≥ 3.00x [")
     assert cells["wilcoxon_p"].endswith("(exact, 3 pairs)")
+
+
+def test_holm_adjusts_step_down_by_hand_and_counts_nan_as_one():
+    # sorted 0.01, 0.03, 0.04, NaN (= 1) over m = 4: 4 x 0.01 = 0.04; 3 x 0.03 = 0.09; 2 x 0.04 = 0.08,
+    # raised to 0.09 by the step-down maximum; 1 x 1 = 1. Returned in the input's order.
+    np.testing.assert_allclose(holm_adjust(np.array([0.01, 0.04, 0.03, np.nan])), [0.04, 0.09, 0.09, 1.0])
+    np.testing.assert_allclose(holm_adjust(np.array([0.3, 0.6])), [0.6, 0.6])
+    assert holm_adjust(np.array([0.02])).tolist() == [0.02]  # one arm: no correction
