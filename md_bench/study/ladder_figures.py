@@ -114,7 +114,7 @@ def plot_ladder(per_run: pd.DataFrame, table: pd.DataFrame, reference: str, budg
     """
     algos = list(dict.fromkeys(per_run["algo"]))
     arms = [a for a in algos if a != reference]
-    fig, axes = plt.subplots(2, 3, figsize=(max(9.0, 1.6 * max(len(arms), 1) * 3 + 1.5), 6.4))
+    fig, axes = plt.subplots(2, 3, figsize=(3 * max(3.4, 0.9 * len(arms)) + 1.0, 6.4))
     offsets = _offsets([int(s) for s in per_run["seed"]])
     ratio_axes = [axes[0, 0], axes[0, 1], axes[1, 0], axes[1, 1]]
     widest = 1.0
