@@ -42,7 +42,8 @@ from md_bench.study.power import informative_log_ratios, log_ratio_sd, power_row
 from md_bench.study.reach import post_prefill_hits, reliable_reach, return_auc
 from md_bench.study.rundata import RunData, read_eval_episodes
 
-__all__ = ["LADDER_COLUMNS", "RUN_COLUMNS", "TIME_METRICS", "ladder_markdown", "ladder_tables",
+__all__ = ["LADDER_COLUMNS", "ORACLE_ALGO", "RUN_COLUMNS", "TIME_METRICS", "ladder_markdown", "ladder_rows",
+           "ladder_tables", "oracle_markdown",
            "metric_times", "per_seed_markdown", "run_metrics", "verdict"]
 
 RUN_COLUMNS = ("algo", "seed", "reach2", "reach2_censored", "reach3", "reach3_censored", "held2",
@@ -53,6 +54,8 @@ LADDER_COLUMNS = ("metric", "arm", "runs", "pairs", "censored", "median_ratio", 
                   "seeds_80_2x", "seeds_80_4.2x")
 #: The metrics compared as times (smaller is better), with how a run's time is read.
 TIME_METRICS = ("reach2", "reach3", "held2", "held3", "hit2", "hit3")
+#: The upper-bound arm (oracle starts): the MD arms are also compared with it, as a secondary table.
+ORACLE_ALGO = "dreamerv3_oracle"
 #: The primary metrics (issue 25): each is one family for Holm's correction over the arms, and gets a verdict.
 PRIMARY_METRICS = ("reach2", "reach3")
 #: The family-wise error rate of the verdicts (declared 2026-12-21, before seeds 4-9 of the mech ladder ran).
@@ -99,9 +102,19 @@ def ladder_tables(runs: Sequence[RunData], prefill: int, budget: int, reference:
     """
     rows = [m for m in (run_metrics(run, prefill) for run in runs) if m is not None]
     per_run = pd.DataFrame(rows, columns=list(RUN_COLUMNS))
+    return per_run, ladder_rows(per_run, prefill, budget, reference, n_boot=n_boot, seed=seed)
+
+
+def ladder_rows(per_run: pd.DataFrame, prefill: int, budget: int, reference: str, n_boot: int = 10_000,
+                seed: int = 0, verdicts: bool = True) -> pd.DataFrame:
+    """The ladder rows of ``per_run`` (``ladder_runs`` rows) against ``reference``; see ``ladder_tables``.
+
+    ``verdicts=False`` leaves ``holm_p`` and ``verdict`` as "-" (a secondary comparison, e.g. against the
+    oracle arm: the declared verdict is read against DreamerV3 only).
+    """
     out = []
     if per_run.empty or reference not in set(per_run["algo"]):
-        return per_run, pd.DataFrame(columns=list(LADDER_COLUMNS))
+        return pd.DataFrame(columns=list(LADDER_COLUMNS))
     ref = per_run[per_run["algo"] == reference]
     arms = [a for a in dict.fromkeys(per_run["algo"]) if a != reference]
     results: dict[tuple[str, str], PairedResult] = {}
@@ -140,10 +153,10 @@ def ladder_tables(runs: Sequence[RunData], prefill: int, budget: int, reference:
                     "median_ratio": f"{diff.mean():+.1f} [{lo:+.1f}, {hi:+.1f}] (mean difference)",
                     "censored": "-", "wilcoxon_p": "-", "km_median": "-", "rmst": "-",
                     "rmst_difference": "-"})
-    verdicts = _verdicts(results)
+    read = _verdicts(results) if verdicts else {}
     for row in out:
-        row["holm_p"], row["verdict"] = verdicts.get((row["metric"], row["arm"]), ("-", "-"))
-    return per_run, pd.DataFrame(out, columns=list(LADDER_COLUMNS))
+        row["holm_p"], row["verdict"] = read.get((row["metric"], row["arm"]), ("-", "-"))
+    return pd.DataFrame(out, columns=list(LADDER_COLUMNS))
 
 
 def verdict(result: PairedResult, holm_p: float, alpha: float = ALPHA) -> str:
@@ -270,3 +283,30 @@ def ladder_markdown(per_run: pd.DataFrame, table: pd.DataFrame, reference: str, 
               "fixed starts reaching rings 2 and 3, against the 80% threshold).", ""]
     return lines
 
+
+
+def oracle_markdown(table: pd.DataFrame, oracle: str = ORACLE_ALGO) -> list[str]:
+    """Each other arm against the oracle arm (secondary, uncorrected): reach ratios and the return area."""
+    if table.empty:
+        return []
+    lines = [f"## Against oracle starts (`{oracle}`, the upper bound; secondary)", "",
+             f"Each arm other than DreamerV3 against `{oracle}` on the seeds both have, as in the ladder: "
+             f"t_{oracle} / t_arm (> 1: the arm is faster than oracle starts; < 1: it falls short of them), "
+             "the arm's return area minus the oracle arm's, uncorrected Wilcoxon p. No verdict is read here "
+             "(docs/study.md).", "",
+             "| arm | pairs | reliable reach ring 2: ratio [95% CI], p | ring 3: ratio [95% CI], p | "
+             "return area, arm - oracle [95% CI] |", "|---|---|---|---|---|"]
+    for arm in dict.fromkeys(table["arm"]):
+        mine = table[table["arm"] == arm].set_index("metric")
+        cells = []
+        for metric in PRIMARY_METRICS:
+            if metric in mine.index:
+                r = mine.loc[metric]
+                cells.append(f"{r['median_ratio']}, p {str(r['wilcoxon_p']).split(' (')[0]}")
+            else:
+                cells.append("-")
+        area = str(mine.loc["auc", "median_ratio"]).replace(" (mean difference)", "") if "auc" in mine.index \
+            else "-"
+        pairs = mine.iloc[0]["pairs"]
+        lines.append(f"| {arm} | {pairs} | {cells[0]} | {cells[1]} | {area} |")
+    return [*lines, ""]

@@ -32,7 +32,7 @@ from md_bench.study.hitting import (
     ratio_table,
     summary_table,
 )
-from md_bench.study.ladder import ladder_markdown, ladder_tables
+from md_bench.study.ladder import ORACLE_ALGO, ladder_markdown, ladder_rows, ladder_tables, oracle_markdown
 from md_bench.study.landscape import GATEWAY_RADIUS, Landscape, landscape_of, landscape_rows
 from md_bench.study.precondition_summary import precondition_markdown, precondition_of
 from md_bench.study.references import POLICIES, ReferenceRollout, run_reference
@@ -413,9 +413,11 @@ def write_report(budget: StudyBudget, specs: Sequence[RunSpec], out: Path, comma
     landscape = pd.DataFrame(land_rows, columns=list(LANDSCAPE_COLUMNS))
     prefill = study_prefill(specs)
     per_run, ladder = ladder_tables(runs, prefill, steps, REFERENCE_ALGO, n_boot=n_boot, seed=boot_seed)
+    vs_oracle = ladder_rows(per_run[per_run["algo"] != REFERENCE_ALGO], prefill, steps, ORACLE_ALGO,
+                            n_boot=n_boot, seed=boot_seed, verdicts=False)
     checks = [(run, precondition_of(run.path, run.env_steps)) for run in runs]
     extra = [*precondition_markdown([(f"{run.algo}/seed_{run.seed}", c) for run, c in checks if c]),
-             *ladder_markdown(per_run, ladder, REFERENCE_ALGO, steps, prefill)]
+             *ladder_markdown(per_run, ladder, REFERENCE_ALGO, steps, prefill), *oracle_markdown(vs_oracle)]
 
     paths = {name: out / name for name in OUTPUT_FILES}
     atomic_write_text(paths["hitting_times.csv"], hits.to_csv(index=False))
@@ -427,7 +429,9 @@ def write_report(budget: StudyBudget, specs: Sequence[RunSpec], out: Path, comma
                                                      extra))
     extra_files = []
     if not per_run.empty:  # runs with fixed-start evaluations (the mech budget): the ladder's files
-        for name, frame in (("ladder_runs.csv", per_run), ("ladder.csv", ladder)):
+        frames = [("ladder_runs.csv", per_run), ("ladder.csv", ladder)]
+        frames += [("ladder_oracle.csv", vs_oracle)] if not vs_oracle.empty else []
+        for name, frame in frames:
             atomic_write_text(out / name, frame.to_csv(index=False))
             extra_files.append(out / name)
         _save_png(plot_ladder(per_run, ladder, REFERENCE_ALGO, steps), out / "ladder.png")

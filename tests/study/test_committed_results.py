@@ -14,6 +14,9 @@ from md_bench.cli import main
 from md_bench.study.three_ring import LEVELS
 from tests.head_files import checkout_head, git, head_names
 
+#: The mech budget's ladder tables: rebuilt exactly where they were committed, and nowhere else.
+LADDER_FILES = ("ladder.csv", "ladder_runs.csv", "ladder_oracle.csv")
+
 
 def _committed_studies() -> list[tuple[str, list[str]]]:
     """(budget, levels with committed done runs) under results/three_ring/<budget>/runs in HEAD."""
@@ -45,10 +48,10 @@ def test_committed_csvs_rebuild_from_committed_runs(budget, levels, tmp_path, ca
     csvs = [Path(level) / name for level in levels
             for name in ("hitting_times.csv", "summary.csv", "diagnostics.csv", "landscape.csv")]
     # the mech budget's ladder files, where the committed outputs have them (fixed-start evaluations)
-    csvs += [Path(level) / name for level in levels for name in ("ladder.csv", "ladder_runs.csv")
+    csvs += [Path(level) / name for level in levels for name in LADDER_FILES
              if (tables / level / name).exists()]
     for name in [*csvs, Path("summary.csv")]:
         assert (out / name).read_bytes() == (tables / name).read_bytes(), name
     for level in levels:  # the ladder is rebuilt exactly where it was committed, and nowhere else
-        for name in ("ladder.csv", "ladder_runs.csv"):
+        for name in LADDER_FILES:
             assert (out / level / name).exists() == (tables / level / name).exists(), f"{level}/{name}"

@@ -4,7 +4,14 @@ import json
 
 import pandas as pd
 
-from md_bench.study.ladder import ladder_markdown, ladder_tables, per_seed_markdown, verdict
+from md_bench.study.ladder import (
+    ladder_markdown,
+    ladder_rows,
+    ladder_tables,
+    oracle_markdown,
+    per_seed_markdown,
+    verdict,
+)
 from md_bench.study.paired import Time, compare
 from md_bench.study.rundata import RunData
 
@@ -92,3 +99,20 @@ def test_the_verdict_needs_holm_under_alpha_and_a_median_its_bounds_cannot_move_
                     {s: Time(15000.0) if s < 3 else Time(20000.0, True) for s in six}, 30000.0, n_boot=100)
     assert mixed.median_ratio.value.side == "both"
     assert verdict(mixed, 0.01).startswith("undetermined")
+
+
+def test_arms_against_the_oracle_arm_are_a_secondary_table_without_verdicts(tmp_path):
+    runs = [_run(tmp_path, "dreamerv3_oracle", s, 2000, 200.0) for s in range(3)]
+    runs += [_run(tmp_path, "md", 0, 4000, 150.0), _run(tmp_path, "md", 1, 6000, 150.0),
+             _run(tmp_path, "md", 2, None, 100.0)]
+    per_run, _ = ladder_tables(runs, prefill=1000, budget=BUDGET, reference="dreamerv3_oracle", n_boot=200)
+    table = ladder_rows(per_run, 1000, BUDGET, "dreamerv3_oracle", n_boot=200, verdicts=False)
+    reach2 = table[(table["metric"] == "reach2") & (table["arm"] == "md")].iloc[0]
+    # 2000/4000, 2000/6000, 2000/>= 8000: the median is 1/3x, and the censored arm can only push it lower
+    assert reach2["median_ratio"].startswith("0.33x") and reach2["censored"] == "ref 0, arm 1 (both 0)"
+    assert set(table["holm_p"]) == {"-"} and set(table["verdict"]) == {"-"}
+    text = "\n".join(oracle_markdown(table))
+    assert "## Against oracle starts (`dreamerv3_oracle`, the upper bound; secondary)" in text
+    # area: md - oracle = -50, -50, -100 (mean -66.7)
+    assert "| md | 3 | 0.33x [" in text and "| -66.7 [" in text
+    assert oracle_markdown(table.iloc[0:0]) == []
