@@ -16,6 +16,10 @@ Metrics per run (docs/study.md, "Reliable reach and paired statistics"):
 - the area under the evaluation-return curve (a mean return; paired difference to DreamerV3);
 - first hitting time by the training policy, on the post-prefill clock (secondary; luck-prone).
 
+The verdict (declared before seeds 4-9 of the mech ladder ran): on each primary metric, Holm's correction
+over the arms, and "arm faster"/"arm slower" only where the median ratio's bounds cannot move it across 1
+(``verdict``). Each arm is also compared with the oracle arm, the upper bound (secondary, no verdict).
+
 Nothing here imports torch.
 """
 
@@ -43,8 +47,7 @@ from md_bench.study.reach import post_prefill_hits, reliable_reach, return_auc
 from md_bench.study.rundata import RunData, read_eval_episodes
 
 __all__ = ["LADDER_COLUMNS", "ORACLE_ALGO", "RUN_COLUMNS", "TIME_METRICS", "ladder_markdown", "ladder_rows",
-           "ladder_tables", "oracle_markdown",
-           "metric_times", "per_seed_markdown", "run_metrics", "verdict"]
+           "ladder_tables", "metric_times", "oracle_markdown", "per_seed_markdown", "run_metrics", "verdict"]
 
 RUN_COLUMNS = ("algo", "seed", "reach2", "reach2_censored", "reach3", "reach3_censored", "held2",
                "held2_censored", "held3", "held3_censored", "auc",
