@@ -429,9 +429,9 @@ def write_report(budget: StudyBudget, specs: Sequence[RunSpec], out: Path, comma
                                                      extra))
     extra_files = []
     if not per_run.empty:  # runs with fixed-start evaluations (the mech budget): the ladder's files
-        frames = [("ladder_runs.csv", per_run), ("ladder.csv", ladder)]
-        frames += [("ladder_oracle.csv", vs_oracle)] if not vs_oracle.empty else []
-        for name, frame in frames:
+        # ladder_oracle.csv is written even without an oracle arm (header only), so none is left stale
+        for name, frame in (("ladder_runs.csv", per_run), ("ladder.csv", ladder),
+                            ("ladder_oracle.csv", vs_oracle)):
             atomic_write_text(out / name, frame.to_csv(index=False))
             extra_files.append(out / name)
         _save_png(plot_ladder(per_run, ladder, REFERENCE_ALGO, steps), out / "ladder.png")
