@@ -46,8 +46,9 @@ from md_bench.study.power import informative_log_ratios, log_ratio_sd, power_row
 from md_bench.study.reach import post_prefill_hits, reliable_reach, return_auc
 from md_bench.study.rundata import RunData, read_eval_episodes
 
-__all__ = ["LADDER_COLUMNS", "ORACLE_ALGO", "RUN_COLUMNS", "TIME_METRICS", "ladder_markdown", "ladder_rows",
-           "ladder_tables", "metric_times", "oracle_markdown", "per_seed_markdown", "run_metrics", "verdict"]
+__all__ = ["LADDER_COLUMNS", "ORACLE_ALGO", "RUN_COLUMNS", "TIME_METRICS", "area_differences",
+           "ladder_markdown", "ladder_rows", "ladder_tables", "metric_times", "oracle_markdown",
+           "per_seed_markdown", "run_metrics", "verdict"]
 
 RUN_COLUMNS = ("algo", "seed", "reach2", "reach2_censored", "reach3", "reach3_censored", "held2",
                "held2_censored", "held3", "held3_censored", "auc",
@@ -143,12 +144,10 @@ def ladder_rows(per_run: pd.DataFrame, prefill: int, budget: int, reference: str
                         "power_4.2x": cell(4.2, "power_t"), "seeds_80_2x": cell(2.0, "seeds_for_target"),
                         "seeds_80_4.2x": cell(4.2, "seeds_for_target")})
     for arm in arms:  # the return area: a paired difference of means (arm - reference), no censoring
-        mine = per_run[per_run["algo"] == arm].set_index("seed")["auc"]
-        base = ref.set_index("seed")["auc"]
-        seeds = sorted(set(mine.index) & set(base.index))
+        seeds, diff = area_differences(per_run, reference, arm)
         if not seeds:
             continue
-        diff = np.array([mine[s] - base[s] for s in seeds])
+        mine = per_run[per_run["algo"] == arm]
         draws = np.random.default_rng(seed).integers(0, len(diff), (n_boot, len(diff)))
         boots = diff[draws].mean(1)
         lo, hi = np.percentile(boots, [2.5, 97.5])
@@ -160,6 +159,14 @@ def ladder_rows(per_run: pd.DataFrame, prefill: int, budget: int, reference: str
     for row in out:
         row["holm_p"], row["verdict"] = read.get((row["metric"], row["arm"]), ("-", "-"))
     return pd.DataFrame(out, columns=list(LADDER_COLUMNS))
+
+
+def area_differences(per_run: pd.DataFrame, reference: str, arm: str) -> tuple[list[int], np.ndarray]:
+    """(paired seeds, arm's return area minus the reference's per seed), over the seeds both have."""
+    mine = per_run[per_run["algo"] == arm].set_index("seed")["auc"]
+    base = per_run[per_run["algo"] == reference].set_index("seed")["auc"]
+    seeds = sorted(int(s) for s in set(mine.index) & set(base.index))
+    return seeds, np.array([float(mine[s]) - float(base[s]) for s in seeds], dtype=np.float64)
 
 
 def verdict(result: PairedResult, holm_p: float, alpha: float = ALPHA) -> str:

@@ -28,7 +28,7 @@ from matplotlib.ticker import FixedLocator, NullLocator  # noqa: E402
 
 from md_bench.analysis.palette import GUIDE, colour_of  # noqa: E402
 from md_bench.study.figures import label_of  # noqa: E402
-from md_bench.study.ladder import HELD_STREAK, metric_times  # noqa: E402
+from md_bench.study.ladder import HELD_STREAK, area_differences, metric_times  # noqa: E402
 from md_bench.study.paired import paired_log_ratios  # noqa: E402
 from md_bench.study.reach import eval_returns, ring_fractions  # noqa: E402
 
@@ -88,12 +88,9 @@ def _ratio_panel(ax: plt.Axes, per_run: pd.DataFrame, table: pd.DataFrame, metri
 def _area_panel(ax: plt.Axes, per_run: pd.DataFrame, table: pd.DataFrame, reference: str,
                 arms: Sequence[str], offsets: Mapping[int, float]) -> None:
     """Per seed: the arm's evaluation-return area minus the reference's; the bar is the mean over pairs."""
-    base = per_run[per_run["algo"] == reference].set_index("seed")["auc"]
     for x, arm in enumerate(arms):
-        mine = per_run[per_run["algo"] == arm].set_index("seed")["auc"]
-        seeds = sorted(set(mine.index) & set(base.index))
-        diff = np.array([float(mine[s]) - float(base[s]) for s in seeds])
-        ax.scatter([x + offsets[int(s)] for s in seeds], diff, s=22, color=colour_of(arm), zorder=3)
+        seeds, diff = area_differences(per_run, reference, arm)
+        ax.scatter([x + offsets[s] for s in seeds], diff, s=22, color=colour_of(arm), zorder=3)
         if diff.size:
             ax.hlines(float(diff.mean()), x - 0.36, x + 0.36, color="black", lw=1.4, zorder=4)
         mean = _cell(table, "auc", arm, "median_ratio")
