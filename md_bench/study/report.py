@@ -23,6 +23,7 @@ import md_envs
 from md_bench.atomic import atomic_path
 from md_bench.errors import UserError
 from md_bench.launch.plan import RunSpec
+from md_bench.study.design_power import MAX_SIMS, design_power_markdown, ladder_design_power
 from md_bench.study.diagnostics import DIAGNOSTIC_COLUMNS, mean_diagnostics, run_diagnostics
 from md_bench.study.hitting import (
     RINGS,
@@ -415,9 +416,11 @@ def write_report(budget: StudyBudget, specs: Sequence[RunSpec], out: Path, comma
     per_run, ladder = ladder_tables(runs, prefill, steps, REFERENCE_ALGO, n_boot=n_boot, seed=boot_seed)
     vs_oracle = ladder_rows(per_run[per_run["algo"] != REFERENCE_ALGO], prefill, steps, ORACLE_ALGO,
                             n_boot=n_boot, seed=boot_seed, verdicts=False)
+    design = ladder_design_power(per_run, REFERENCE_ALGO, steps, sims=min(MAX_SIMS, n_boot), seed=boot_seed)
     checks = [(run, precondition_of(run.path, run.env_steps)) for run in runs]
     extra = [*precondition_markdown([(f"{run.algo}/seed_{run.seed}", c) for run, c in checks if c]),
-             *ladder_markdown(per_run, ladder, REFERENCE_ALGO, steps, prefill), *oracle_markdown(vs_oracle)]
+             *ladder_markdown(per_run, ladder, REFERENCE_ALGO, steps, prefill),
+             *design_power_markdown(design, REFERENCE_ALGO, steps), *oracle_markdown(vs_oracle)]
 
     paths = {name: out / name for name in OUTPUT_FILES}
     atomic_write_text(paths["hitting_times.csv"], hits.to_csv(index=False))
@@ -429,9 +432,9 @@ def write_report(budget: StudyBudget, specs: Sequence[RunSpec], out: Path, comma
                                                      extra))
     extra_files = []
     if not per_run.empty:  # runs with fixed-start evaluations (the mech budget): the ladder's files
-        # ladder_oracle.csv is written even without an oracle arm (header only), so none is left stale
+        # ladder_oracle.csv and ladder_power.csv are written even when empty (header only): none goes stale
         for name, frame in (("ladder_runs.csv", per_run), ("ladder.csv", ladder),
-                            ("ladder_oracle.csv", vs_oracle)):
+                            ("ladder_oracle.csv", vs_oracle), ("ladder_power.csv", design)):
             atomic_write_text(out / name, frame.to_csv(index=False))
             extra_files.append(out / name)
         _save_png(plot_ladder(per_run, ladder, REFERENCE_ALGO, steps), out / "ladder.png")
