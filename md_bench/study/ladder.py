@@ -48,7 +48,7 @@ from md_bench.study.rundata import RunData, read_eval_episodes
 
 __all__ = ["LADDER_COLUMNS", "ORACLE_ALGO", "RUN_COLUMNS", "TIME_METRICS", "area_differences",
            "ladder_markdown", "ladder_rows", "ladder_tables", "metric_times", "oracle_markdown",
-           "per_seed_markdown", "run_metrics", "verdict"]
+           "per_seed_markdown", "point_of", "run_metrics", "verdict", "without_note"]
 
 RUN_COLUMNS = ("algo", "seed", "reach2", "reach2_censored", "reach3", "reach3_censored", "held2",
                "held2_censored", "held3", "held3_censored", "auc",
@@ -204,6 +204,16 @@ _METRIC_NAMES = {"reach2": "reliable reach, ring 2", "reach3": "reliable reach, 
                  "hit3": "first hit of ring 3 after the prefill (training)", "auc": "evaluation-return area"}
 
 
+def without_note(cell: Any) -> str:
+    """A ladder.csv text cell without its trailing note: "0.06 (exact, 5 pairs)" -> "0.06"."""
+    return str(cell).split(" (")[0]
+
+
+def point_of(cell: Any) -> str:
+    """The point part of a ladder.csv text cell, before its interval and note: "1.2x [0.9x, 2x]" -> "1.2x"."""
+    return without_note(str(cell).split(" [")[0])
+
+
 def _num(value: Any, digits: int = 2) -> str:
     try:
         v = float(value)
@@ -312,11 +322,10 @@ def oracle_markdown(table: pd.DataFrame, oracle: str = ORACLE_ALGO) -> list[str]
         for metric in PRIMARY_METRICS:
             if metric in mine.index:
                 r = mine.loc[metric]
-                cells.append(f"{r['median_ratio']}, p {str(r['wilcoxon_p']).split(' (')[0]}")
+                cells.append(f"{r['median_ratio']}, p {without_note(r['wilcoxon_p'])}")
             else:
                 cells.append("-")
-        area = str(mine.loc["auc", "median_ratio"]).replace(" (mean difference)", "") if "auc" in mine.index \
-            else "-"
+        area = without_note(mine.loc["auc", "median_ratio"]) if "auc" in mine.index else "-"
         pairs = mine.iloc[0]["pairs"]
         lines.append(f"| {arm} | {pairs} | {cells[0]} | {cells[1]} | {area} |")
     return [*lines, ""]

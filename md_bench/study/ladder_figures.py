@@ -28,7 +28,7 @@ from matplotlib.ticker import FixedLocator, NullLocator  # noqa: E402
 
 from md_bench.analysis.palette import GUIDE, colour_of  # noqa: E402
 from md_bench.study.figures import label_of  # noqa: E402
-from md_bench.study.ladder import HELD_STREAK, area_differences, metric_times  # noqa: E402
+from md_bench.study.ladder import HELD_STREAK, area_differences, metric_times, point_of  # noqa: E402
 from md_bench.study.paired import paired_log_ratios  # noqa: E402
 from md_bench.study.reach import eval_returns, ring_fractions  # noqa: E402
 
@@ -56,8 +56,7 @@ def _cell(table: pd.DataFrame, metric: str, arm: str, column: str) -> str:
     rows = table[(table["metric"] == metric) & (table["arm"] == arm)] if not table.empty else table
     if rows.empty:
         return ""
-    text = str(rows.iloc[0][column])
-    return text.split(" [")[0].split(" (")[0]
+    return point_of(rows.iloc[0][column])
 
 
 def _ratio_panel(ax: plt.Axes, per_run: pd.DataFrame, table: pd.DataFrame, metric: str, reference: str,

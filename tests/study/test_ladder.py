@@ -10,7 +10,9 @@ from md_bench.study.ladder import (
     ladder_tables,
     oracle_markdown,
     per_seed_markdown,
+    point_of,
     verdict,
+    without_note,
 )
 from md_bench.study.paired import Time, compare
 from md_bench.study.rundata import RunData
@@ -116,3 +118,11 @@ def test_arms_against_the_oracle_arm_are_a_secondary_table_without_verdicts(tmp_
     # area: md - oracle = -50, -50, -100 (mean -66.7)
     assert "| md | 3 | 0.33x [" in text and "| -66.7 [" in text
     assert oracle_markdown(table.iloc[0:0]) == []
+
+
+def test_cell_parts():
+    assert without_note("0.0625 (exact, 5 pairs)") == "0.0625"
+    assert without_note("+83.2 [+23.0, +168.0] (mean difference)") == "+83.2 [+23.0, +168.0]"
+    assert point_of("+83.2 [+23.0, +168.0] (mean difference)") == "+83.2"
+    assert point_of("≥ 1.25x [1.00x, ≥ 2.00x]") == "≥ 1.25x"
+    assert point_of("0.25 (exact, 4 pairs)") == "0.25" and point_of("-") == "-"
