@@ -86,7 +86,7 @@ def censored_lognormal_fit(groups: Mapping[str, Sequence[Time]]) -> tuple[dict[s
     arms shift the log time, they do not change its spread), so a group with one observed time still gets
     a mean; fitting the reference alone at one observed time gave an sd of 0.05 and a median just past the
     budget. A group without an observed time gets mu NaN and stays out of the fit (its likelihood grows
-    without bound as mu does); so does everything when no group has two distinct observed values.
+    without bound as mu does); every mu and the sd are NaN under two distinct observed values in all.
     """
     logs = {g: (np.log(np.array([t.value for t in ts], dtype=np.float64)),
                 np.array([t.censored for t in ts], dtype=bool)) for g, ts in groups.items()}
