@@ -37,12 +37,13 @@ from md_bench.study.ladder import PRIMARY_METRICS, metric_times
 from md_bench.study.paired import Time, wilcoxon_p
 
 __all__ = ["DESIGN_POWER_COLUMNS", "MAX_SIMS", "PAIR_COUNTS", "PAIR_SDS", "censored_lognormal_fit",
-           "design_power", "design_power_markdown", "design_power_rows", "ladder_design_power", "signflip_p"]
+           "design_power", "design_power_markdown", "design_power_rows", "ladder_design_power",
+           "observed_pair_sd", "signflip_p"]
 
 DESIGN_POWER_COLUMNS = ("metric", "ratio", "pair_sd", "pairs", "holm_arms", "ref_runs", "ref_observed",
-                        "ref_fit_median", "ref_fit_sd", "power", "sims")
-#: Per-seed spreads of log-ratios the power is stated at (sd 0.33-0.47 was seen between arms that both
-#: reach; first hits, which are luck-prone, spread 0.7-2.1).
+                        "ref_fit_median", "ref_fit_sd", "observed_pair_sd", "observed_pairs", "power", "sims")
+#: Per-seed spreads of log-ratios the power is stated at; beside them the table gives the spread observed
+#: between arms that both reach (``observed_pair_sd``: 0.34 over 5 pairs for ring 2 at seeds 0-5).
 PAIR_SDS = (0.25, 0.5, 1.0)
 #: Pair counts the power is stated at besides the ladder's own: issue 25's 10 seeds per arm, and twice that.
 PAIR_COUNTS = (10, 20)
@@ -140,20 +141,40 @@ def design_power(mu: float, sd: float, ratio: float, pair_sd: float, pairs: int,
     return hits / sims
 
 
-def design_power_rows(times: Mapping[str, Mapping[str, Sequence[Time]]], reference: str, budget: float,
+def observed_pair_sd(by_arm: Mapping[str, Mapping[int, Time]]) -> tuple[float, int]:
+    """(sd, pairs): the spread of exact log-ratios between every two arms, pooled over the arm pairs.
+
+    Per two arms, the seeds where both times are observed give log(t_a / t_b); each such set is centred
+    on its own mean (an arm pair's true ratio is not the spread) and the squared deviations are pooled,
+    one degree of freedom lost per set. Sets under two pairs are left out; NaN with no degree of freedom.
+    """
+    squares, pairs, sets = 0.0, 0, 0
+    for a, b in itertools.combinations(by_arm, 2):
+        seeds = [s for s in by_arm[a] if s in by_arm[b] and not by_arm[a][s].censored
+                 and not by_arm[b][s].censored]
+        if len(seeds) < 2:
+            continue
+        logs = np.log([by_arm[a][s].value / by_arm[b][s].value for s in seeds])
+        squares += float(np.sum((logs - logs.mean()) ** 2))
+        pairs, sets = pairs + len(seeds), sets + 1
+    return (math.sqrt(squares / (pairs - sets)) if pairs > sets else float("nan")), pairs
+
+
+def design_power_rows(times: Mapping[str, Mapping[str, Mapping[int, Time]]], reference: str, budget: float,
                       holm_arms: int, pair_counts: Sequence[int], ratios: Sequence[float] = (2.0, 4.2),
                       pair_sds: Sequence[float] = PAIR_SDS, alpha: float = 0.05, sims: int = 2000,
                       seed: int = 0) -> pd.DataFrame:
     """A row per (metric, ratio, pair sd, pair count): the reference's fitted time and the design power.
 
-    ``times``: metric -> arm -> that arm's times (every arm shares the fit's sd). Power is NaN where the
-    reference's mean is (it has no observed time).
+    ``times``: metric -> arm -> seed -> that arm's time (every arm shares the fit's sd; seeds pair the
+    arms for ``observed_pair_sd``). Power is NaN where the reference's mean is (no observed time).
     """
     rows = []
     for metric, by_arm in times.items():
-        ref = list(by_arm.get(reference, ()))
-        mus, sd = censored_lognormal_fit(by_arm)
+        ref = list(by_arm.get(reference, {}).values())
+        mus, sd = censored_lognormal_fit({arm: list(t.values()) for arm, t in by_arm.items()})
         mu = mus.get(reference, float("nan"))
+        spread, spread_pairs = observed_pair_sd(by_arm)
         for ratio, pair_sd, pairs in itertools.product(ratios, pair_sds, dict.fromkeys(pair_counts)):
             power = design_power(mu, sd, ratio, pair_sd, pairs, budget, alpha=alpha, holm_arms=holm_arms,
                                  sims=sims, seed=seed) if math.isfinite(mu) and pairs >= 1 else float("nan")
@@ -161,7 +182,8 @@ def design_power_rows(times: Mapping[str, Mapping[str, Sequence[Time]]], referen
                          "holm_arms": holm_arms, "ref_runs": len(ref),
                          "ref_observed": sum(not t.censored for t in ref),
                          "ref_fit_median": math.exp(mu) if math.isfinite(mu) else float("nan"),
-                         "ref_fit_sd": sd, "power": power, "sims": sims})
+                         "ref_fit_sd": sd, "observed_pair_sd": spread, "observed_pairs": spread_pairs,
+                         "power": power, "sims": sims})
     return pd.DataFrame(rows, columns=list(DESIGN_POWER_COLUMNS))
 
 
@@ -180,9 +202,12 @@ def design_power_markdown(table: pd.DataFrame, reference: str, budget: int) -> l
              f"at Wilcoxon p under 0.05 / {arms} (Holm over {arms} arms, the others null) with a median "
              "its bounds cannot move. An assumption, not a measurement: docs/study.md, \"Power of the "
              "declared verdict\".", "",
-             "| metric | reference fit: median, shared sd of log (observed / runs) | ratio | pair sd | "
+             "`observed pair sd`: the spread of log-ratios between arms that both reach the ring on a seed, "
+             "pooled over every two arms (over that many pairs), to read the rows against.", "",
+             "| metric | reference fit: median, shared sd of log (observed / runs) | "
+             "observed pair sd (pairs) | ratio | pair sd | "
              + " | ".join(f"power at {n} pairs" for n in counts) + " |",
-             "|---|---|---|---|" + "---|" * len(counts)]
+             "|---|---|---|---|---|" + "---|" * len(counts)]
     for (metric, ratio, pair_sd), rows in table.groupby(["metric", "ratio", "pair_sd"], sort=False):
         first = rows.iloc[0]
         median = first["ref_fit_median"]
@@ -191,8 +216,11 @@ def design_power_markdown(table: pd.DataFrame, reference: str, budget: int) -> l
         cells = [rows.loc[rows["pairs"] == n, "power"] for n in counts]
         text = [("n/a" if c.empty or not math.isfinite(float(c.iloc[0])) else f"{float(c.iloc[0]):.2f}")
                 for c in cells]
-        lines.append(f"| {metric} | {fit} ({first['ref_observed']} / {first['ref_runs']}) | {ratio:g}x | "
-                     f"{pair_sd:g} | " + " | ".join(text) + " |")
+        spread = float(first["observed_pair_sd"])
+        seen = f"{spread:.2f} ({first['observed_pairs']})" if math.isfinite(spread) else (
+            f"n/a ({first['observed_pairs']})")
+        lines.append(f"| {metric} | {fit} ({first['ref_observed']} / {first['ref_runs']}) | {seen} | "
+                     f"{ratio:g}x | {pair_sd:g} | " + " | ".join(text) + " |")
     return [*lines, ""]
 
 
@@ -211,7 +239,6 @@ def ladder_design_power(per_run: pd.DataFrame, reference: str, budget: float, si
                   if a != reference), default=0)
     if shared == 0:
         return pd.DataFrame(columns=list(DESIGN_POWER_COLUMNS))
-    times = {m: {a: list(metric_times(per_run[per_run["algo"] == a], m).values()) for a in arms}
-             for m in PRIMARY_METRICS}
+    times = {m: {a: metric_times(per_run[per_run["algo"] == a], m) for a in arms} for m in PRIMARY_METRICS}
     counts = sorted({shared, *PAIR_COUNTS})
     return design_power_rows(times, reference, budget, len(arms) - 1, counts, sims=sims, seed=seed)

@@ -14,6 +14,7 @@ from md_bench.study.design_power import (
     design_power,
     design_power_markdown,
     ladder_design_power,
+    observed_pair_sd,
     signflip_p,
 )
 from md_bench.study.ladder import verdict
@@ -108,6 +109,24 @@ def test_declared_faster_needs_a_median_the_censored_pairs_cannot_move():
     assert not _declared_faster(log, np.zeros(10, dtype=bool), 0.01)  # but not at p 0.01
 
 
+def test_observed_pair_sd_pools_centred_log_ratios_by_hand():
+    t = Time
+    by_arm = {
+        "a": {0: t(1000.0), 1: t(2000.0), 2: t(4000.0), 3: t(9000.0, True)},
+        "b": {0: t(1000.0), 1: t(1000.0), 2: t(1000.0), 3: t(3000.0)},
+        "c": {0: t(5000.0, True), 1: t(1000.0), 2: t(250.0), 3: t(6000.0)},
+    }
+    # a/b, exact on seeds 0-2: log-ratios 0, log 2, 2 log 2, deviations -log 2, 0, log 2
+    # a/c, exact on seeds 1 and 2 only: log 2, 4 log 2 -> deviations -1.5 log 2, 1.5 log 2
+    # b/c, exact on seeds 1-3: 0, 2 log 2, -log 2 -> mean log 2 / 3
+    bc = np.log([1.0, 4.0, 0.5])
+    squares = 2 * math.log(2) ** 2 + 4.5 * math.log(2) ** 2 + float(np.sum((bc - bc.mean()) ** 2))
+    sd, pairs = observed_pair_sd(by_arm)
+    assert pairs == 8 and sd == pytest.approx(math.sqrt(squares / (8 - 3)))
+    # one exact pair per two arms: no spread to see
+    assert math.isnan(observed_pair_sd({"a": {0: t(1.0)}, "b": {0: t(2.0)}})[0])
+
+
 def _per_run(rows):
     columns = ["algo", "seed", "reach2", "reach2_censored", "reach3", "reach3_censored"]
     return pd.DataFrame(rows, columns=columns)
@@ -124,6 +143,12 @@ def test_ladder_design_power_states_its_design():
     assert (table.loc[table["pairs"] == 3, "power"] == 0).all()  # 3 pairs never reach p < 0.025
     ring3 = table[table["metric"] == "reach3"].iloc[0]
     assert (ring3["ref_runs"], ring3["ref_observed"]) == (3, 1) and ring3["ref_fit_median"] > 30_000
+    # ring 2, every run observed: x/y are the same times (no spread), reference/x and reference/y each
+    # log(20/10), log(21/11), log(22/12); 9 pairs in 3 sets
+    ring2 = table[table["metric"] == "reach2"].iloc[0]
+    ref_x = np.log([20 / 10, 21 / 11, 22 / 12])
+    expected = math.sqrt(2 * float(np.sum((ref_x - ref_x.mean()) ** 2)) / (9 - 3))
+    assert ring2["observed_pairs"] == 9 and ring2["observed_pair_sd"] == pytest.approx(expected)
     text = "\n".join(design_power_markdown(table, "dreamerv3", 30_000))
     assert "Holm over 2 arms" in text
     assert "| power at 3 pairs | power at 10 pairs | power at 20 pairs |" in text
