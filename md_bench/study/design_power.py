@@ -34,7 +34,7 @@ import pandas as pd
 from scipy import optimize, stats
 
 from md_bench.study.ladder import PRIMARY_METRICS, metric_times
-from md_bench.study.paired import Time, wilcoxon_p
+from md_bench.study.paired import Time, paired_log_ratios, wilcoxon_p
 
 __all__ = ["DESIGN_POWER_COLUMNS", "MAX_SIMS", "PAIR_COUNTS", "PAIR_SDS", "censored_lognormal_fit",
            "design_power", "design_power_markdown", "design_power_rows", "ladder_design_power",
@@ -150,13 +150,12 @@ def observed_pair_sd(by_arm: Mapping[str, Mapping[int, Time]]) -> tuple[float, i
     """
     squares, pairs, sets = 0.0, 0, 0
     for a, b in itertools.combinations(by_arm, 2):
-        seeds = [s for s in by_arm[a] if s in by_arm[b] and not by_arm[a][s].censored
-                 and not by_arm[b][s].censored]
-        if len(seeds) < 2:
+        _, values, kinds = paired_log_ratios(by_arm[a], by_arm[b])
+        logs = np.array([v for v, kind in zip(values, kinds, strict=True) if kind == "exact"])
+        if logs.size < 2:
             continue
-        logs = np.log([by_arm[a][s].value / by_arm[b][s].value for s in seeds])
         squares += float(np.sum((logs - logs.mean()) ** 2))
-        pairs, sets = pairs + len(seeds), sets + 1
+        pairs, sets = pairs + logs.size, sets + 1
     return (math.sqrt(squares / (pairs - sets)) if pairs > sets else float("nan")), pairs
 
 
