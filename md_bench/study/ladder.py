@@ -47,7 +47,8 @@ from md_bench.study.reach import post_prefill_hits, reliable_reach, return_auc
 from md_bench.study.rundata import RunData, read_eval_episodes
 
 __all__ = ["LADDER_COLUMNS", "ORACLE_ALGO", "RUN_COLUMNS", "TIME_METRICS", "area_differences",
-           "ladder_markdown", "ladder_rows", "ladder_tables", "metric_times", "oracle_markdown",
+           "headline_markdown", "ladder_markdown", "ladder_rows", "ladder_tables", "metric_times",
+           "oracle_markdown",
            "per_seed_markdown", "point_of", "run_metrics", "verdict", "without_note"]
 
 RUN_COLUMNS = ("algo", "seed", "reach2", "reach2_censored", "reach3", "reach3_censored", "held2",
@@ -303,6 +304,34 @@ def ladder_markdown(per_run: pd.DataFrame, table: pd.DataFrame, reference: str, 
               "fixed starts reaching rings 2 and 3, against the 80% threshold).", ""]
     return lines
 
+
+
+def headline_markdown(tables: Sequence[tuple[str, pd.DataFrame]], reference: str) -> list[str]:
+    """The ladder's result in one table, a row per (level, arm): the primary verdicts first, then the rest.
+
+    ``tables`` holds (level, ladder.csv frame) pairs; levels without a ladder are skipped, and nothing is
+    written when none has one (the ``cpu`` budget, whose runs have no fixed-start evaluations).
+    """
+    tables = [(level, table) for level, table in tables if not table.empty]
+    if not tables:
+        return []
+    lines = [f"| difficulty | arm | pairs | reliable reach ring 2: t_{reference} / t_arm [95% CI] | Holm p "
+             "| verdict | reliable reach ring 3 [95% CI] | Holm p | verdict | held reach ring 2 / ring 3, "
+             "Wilcoxon p (secondary) | return area, arm - reference [95% CI] (secondary) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for level, table in tables:
+        for arm in dict.fromkeys(table["arm"]):
+            mine = table[table["arm"] == arm].set_index("metric")
+
+            def cell(metric: str, column: str, mine: pd.DataFrame = mine) -> str:
+                return str(mine.loc[metric, column]) if metric in mine.index else "-"
+
+            primary = [cell(m, c) for m in PRIMARY_METRICS for c in ("median_ratio", "holm_p", "verdict")]
+            held = (" / ".join(point_of(cell(m, "median_ratio")) for m in ("held2", "held3")) + ", p "
+                    + " / ".join(without_note(cell(m, "wilcoxon_p")) for m in ("held2", "held3")))
+            lines.append(f"| {level} | {arm} | {mine.iloc[0]['pairs']} | " + " | ".join(primary)
+                         + f" | {held} | {without_note(cell('auc', 'median_ratio'))} |")
+    return [*lines, ""]
 
 
 def oracle_markdown(table: pd.DataFrame, oracle: str = ORACLE_ALGO) -> list[str]:

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["PRECONDITION_FILE", "precondition_markdown", "precondition_of"]
+__all__ = ["PRECONDITION_FILE", "precondition_line", "precondition_markdown", "precondition_of"]
 
 PRECONDITION_FILE = "precondition.json"
 
@@ -78,3 +78,13 @@ def precondition_markdown(items: Sequence[tuple[str, dict[str, Any]]]) -> list[s
     passed = sum(bool(data["passed"]) for _, data in items)
     lines += ["", f"{passed} of {len(items)} runs pass every check.", ""]
     return lines
+
+
+def precondition_line(items: Sequence[tuple[str, dict[str, Any]]]) -> str:
+    """One sentence for a result's headline: how many runs pass the precondition, and which fail."""
+    if not items:
+        return ""
+    failed = [name for name, data in items if not data["passed"]]
+    tail = f"; failing: {', '.join(failed)}" if failed else ""
+    return (f"Precondition at each run's final checkpoint: {len(items) - len(failed)} of {len(items)} runs "
+            f"pass every check{tail}.")

@@ -33,9 +33,16 @@ from md_bench.study.hitting import (
     ratio_table,
     summary_table,
 )
-from md_bench.study.ladder import ORACLE_ALGO, ladder_markdown, ladder_rows, ladder_tables, oracle_markdown
+from md_bench.study.ladder import (
+    ORACLE_ALGO,
+    headline_markdown,
+    ladder_markdown,
+    ladder_rows,
+    ladder_tables,
+    oracle_markdown,
+)
 from md_bench.study.landscape import GATEWAY_RADIUS, Landscape, landscape_of, landscape_rows
-from md_bench.study.precondition_summary import precondition_markdown, precondition_of
+from md_bench.study.precondition_summary import precondition_line, precondition_markdown, precondition_of
 from md_bench.study.references import POLICIES, ReferenceRollout, run_reference
 from md_bench.study.rundata import RunData, read_eval_episodes, read_run
 from md_bench.study.three_ring import ALGO_NAMES, LEVELS, REFERENCE_ALGO, StudyBudget
@@ -98,6 +105,8 @@ class Report:
     summary: pd.DataFrame  # per (policy, ring): hitting_time rows of summary.csv
     ratios: pd.DataFrame  # DreamerV3 over every other algo and both references, per ring
     diagnostics: pd.DataFrame  # diagnostics.csv
+    ladder: pd.DataFrame  # ladder.csv (empty without fixed-start evaluations: the cpu budget)
+    premise: str  # how many runs pass the precondition ("" where none was checked)
 
 
 def _name(algo: str) -> str:
@@ -176,13 +185,26 @@ def _level_line(level: str) -> str:
 def _markdown(budget: StudyBudget, level: str, steps: int, summary: pd.DataFrame, ratios: pd.DataFrame,
               runs: Sequence[RunData], refs: Sequence[ReferenceRollout], left_out: Sequence[str],
               command: str, n_boot: int, diagnostics: pd.DataFrame, landscape: pd.DataFrame,
-              extra: Sequence[str] = ()) -> str:
+              extra: Sequence[str] = (), headline: Sequence[str] = ()) -> str:
+    """The summary.md of one level.
+
+    With a ``headline`` (the ladder's result) the ladder comes first and the first hitting times follow as
+    the secondary, luck-prone reading they are (issue 25).
+    """
+    title = "the oracle ladder" if headline else "first hitting times"
     lines = [
-        f"# Three-Ring case study: first hitting times (budget `{budget.name}`, difficulty `{level}`)",
+        f"# Three-Ring case study: {title} (budget `{budget.name}`, difficulty `{level}`)",
         "",
         f"{budget.description}; {budget.obs} observations, preset `{budget.preset}`, "
         f"{steps:,} env steps per run. {_level_line(level)} Made by `{command}`.",
         "",
+    ]
+    if headline:
+        lines += [*_headline_intro(), *headline, *extra,
+                  "## Secondary: first hitting times of training episodes", "",
+                  "Luck-prone (issue 25: an untrained actor and the shared seed decide most first hits); "
+                  "the ladder above reads them on the post-prefill clock, paired.", ""]
+    lines += [
         "First hitting time: the env step (counted from the start of training, the random-action prefill "
         "included, evaluation episodes not counted) at which a training episode first reached the ring. "
         f"**Runs that never reached a ring within the budget are censored and count as the budget "
@@ -241,13 +263,23 @@ def _markdown(budget: StudyBudget, level: str, steps: int, summary: pd.DataFrame
     lines += ["", "The expert and the random policy run directly in the env (state observations; the "
               "dynamics do not depend on the observation), one rollout per seed over the same budget; the "
               "expert's rollout stops after the episode in which it reaches ring 3.", ""]
-    lines += [*extra, *_diagnostics_markdown(diagnostics), *_landscape_markdown(landscape)]
+    lines += [*([] if headline else extra), *_diagnostics_markdown(diagnostics),
+              *_landscape_markdown(landscape)]
     if left_out:
         lines += ["Runs not in these tables (not done): " + ", ".join(left_out) + ".", ""]
     lines += ["Figures: `starts.png` (where imagination starts, decoded ball positions over the rings, "
               "generated vs replayed starts), `curves.png` (training return and ring reached), "
               "`landscape.png` (V, U, I and Psi over the rings, one checkpoint per algorithm).", ""]
     return "\n".join(lines)
+
+
+def _headline_intro() -> list[str]:
+    return ["## Result: the oracle ladder (primary: reliable reach, paired by seed)", "",
+            f"Each arm against {_name(REFERENCE_ALGO)} on the same seeds, from the evaluation curve (mode "
+            "policy, fixed start angles): the median over seeds of the paired ratio (> 1: the arm is faster; "
+            ">= / <= mark bounds a censored pair can move), Holm's p over the arms and the declared verdict; "
+            "held reach and the return area are secondary. Details, per seed and the precondition follow.",
+            ""]
 
 
 def _num(value: float, digits: int = 3) -> str:
@@ -418,9 +450,13 @@ def write_report(budget: StudyBudget, specs: Sequence[RunSpec], out: Path, comma
                             n_boot=n_boot, seed=boot_seed, verdicts=False)
     design = ladder_design_power(per_run, REFERENCE_ALGO, steps, sims=min(MAX_SIMS, n_boot), seed=boot_seed)
     checks = [(run, precondition_of(run.path, run.env_steps)) for run in runs]
-    extra = [*precondition_markdown([(f"{run.algo}/seed_{run.seed}", c) for run, c in checks if c]),
+    checked = [(f"{run.algo}/seed_{run.seed}", c) for run, c in checks if c]
+    extra = [*precondition_markdown(checked),
              *ladder_markdown(per_run, ladder, REFERENCE_ALGO, steps, prefill),
              *design_power_markdown(design, REFERENCE_ALGO, steps), *oracle_markdown(vs_oracle)]
+    premise = precondition_line(checked)
+    headline = headline_markdown([(level, ladder)], REFERENCE_ALGO)
+    headline += [premise, ""] if headline and premise else []
 
     paths = {name: out / name for name in OUTPUT_FILES}
     atomic_write_text(paths["hitting_times.csv"], hits.to_csv(index=False))
@@ -429,7 +465,7 @@ def write_report(budget: StudyBudget, specs: Sequence[RunSpec], out: Path, comma
     atomic_write_text(paths["landscape.csv"], landscape.to_csv(index=False))
     atomic_write_text(paths["summary.md"], _markdown(budget, level, steps, summary, ratios, runs, refs,
                                                      left_out, command, n_boot, diagnostics, landscape,
-                                                     extra))
+                                                     extra, headline))
     extra_files = []
     if not per_run.empty:  # runs with fixed-start evaluations (the mech budget): the ladder's files
         # ladder_oracle.csv and ladder_power.csv are written even when empty (header only): none goes stale
@@ -458,7 +494,8 @@ def write_report(budget: StudyBudget, specs: Sequence[RunSpec], out: Path, comma
         files.append(paths["landscape.png"])
     used = tuple(f"{run.algo}/seed_{run.seed}" for run in runs)
     return Report(level, out, tuple(files), used, left_out, hits, summary,
-                  pd.concat([ratios, ref_ratios], ignore_index=True), diagnostics)
+                  pd.concat([ratios, ref_ratios], ignore_index=True), diagnostics, ladder,
+                  premise)
 
 
 def difficulty_frame(reports: Sequence[Report]) -> pd.DataFrame:
@@ -491,6 +528,11 @@ def _difficulty_markdown(budget: StudyBudget, frame: pd.DataFrame, reports: Sequ
         "figures and the runs left out are in `<level>/summary.md`.", "",
     ]
     lines += [_level_line(report.level) for report in reports] + [""]
+    headline = headline_markdown([(report.level, report.ladder) for report in reports], REFERENCE_ALGO)
+    if headline:
+        premises = [f"`{r.level}`: {r.premise}" for r in reports if r.premise and not r.ladder.empty]
+        lines += [*_headline_intro(), *headline, *([" ".join(premises), ""] if premises else []),
+                  "## Secondary: first hitting times of training episodes", ""]
     lines += [
         "First hitting time (env steps from the start of training) of each ring: median [95% bootstrap CI] "
         "over seeds, censored runs counted as the budget (>= marks a lower bound). Ratio: "

@@ -5,6 +5,7 @@ import json
 import pandas as pd
 
 from md_bench.study.ladder import (
+    headline_markdown,
     ladder_markdown,
     ladder_rows,
     ladder_tables,
@@ -15,6 +16,7 @@ from md_bench.study.ladder import (
     without_note,
 )
 from md_bench.study.paired import Time, compare
+from md_bench.study.precondition_summary import precondition_line
 from md_bench.study.rundata import RunData
 
 BUDGET, EPISODES = 8000, 4
@@ -126,3 +128,32 @@ def test_cell_parts():
     assert point_of("+83.2 [+23.0, +168.0] (mean difference)") == "+83.2"
     assert point_of("≥ 1.25x [1.00x, ≥ 2.00x]") == "≥ 1.25x"
     assert point_of("0.25 (exact, 4 pairs)") == "0.25" and point_of("-") == "-"
+
+
+def test_the_headline_puts_each_arms_primary_verdicts_and_secondary_readings_in_one_row(tmp_path):
+    runs = [_run(tmp_path, "dreamerv3", 0, 4000, 50.0), _run(tmp_path, "dreamerv3", 1, 6000, 50.0),
+            _run(tmp_path, "dreamerv3", 2, None, 50.0), _run(tmp_path, "arm", 0, 2000, 100.0),
+            _run(tmp_path, "arm", 1, 3000, 100.0), _run(tmp_path, "arm", 2, 4000, 100.0)]
+    _, table = ladder_tables(runs, prefill=1000, budget=BUDGET, n_boot=500)
+    lines = headline_markdown([("hard", table), ("easy", table.iloc[0:0])], "dreamerv3")
+    assert lines[0].startswith("| difficulty | arm | pairs | reliable reach ring 2: t_dreamerv3 / t_arm")
+    rows = [line for line in lines if line.startswith("| hard")]
+    assert len(rows) == 1 and lines[-1] == ""  # the level without a ladder gives no row
+    cells = [c.strip() for c in rows[0].strip("|").split("|")]
+    reach2 = table[(table["metric"] == "reach2")].iloc[0]
+    # ring 2: ratio 2.00x (see above), Holm p 0.250, no verdict at 3 pairs; ring 3 never reached: 1.00x
+    no_verdict = "no detectable difference at 3 pairs"
+    assert cells[:6] == ["hard", "arm", "3", reach2["median_ratio"], "0.250", no_verdict]
+    assert cells[6].startswith("1.00x") and cells[8] == no_verdict
+    assert cells[9].startswith("2.00x / 1.00x, p 0.250 / ")  # held reach: points and Wilcoxon p
+    assert cells[10] == "+50.0 [+50.0, +50.0]"  # the area difference without its note
+    assert headline_markdown([("hard", table.iloc[0:0])], "dreamerv3") == []
+
+
+def test_the_precondition_line_counts_passes_and_names_failures():
+    items = [("dreamerv3/seed_0", {"passed": True}), ("md/seed_1", {"passed": False}),
+             ("md/seed_2", {"passed": True})]
+    assert precondition_line(items) == ("Precondition at each run's final checkpoint: 2 of 3 runs pass every "
+                                        "check; failing: md/seed_1.")
+    assert precondition_line(items[:1]).endswith("1 of 1 runs pass every check.")
+    assert precondition_line([]) == ""

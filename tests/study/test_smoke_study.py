@@ -94,6 +94,11 @@ def test_smoke_budget_end_to_end(tmp_path, capsys, monkeypatch):
     summary = (out / "hard" / "summary.md").read_text()
     assert "## The precondition at each run's final checkpoint" in summary  # from precondition.json
     assert ("## The oracle ladder (paired by seed)" in summary) == ("md" in algos)  # needs two arms
+    if "md" in algos:  # the ladder's result leads both summaries; first hitting times follow as secondary
+        for text in (summary, (out / "summary.md").read_text()):
+            result, secondary = "## Result: the oracle ladder", "## Secondary: first hitting times"
+            assert text.index(result) < text.index(secondary)
+            assert "| hard | md | 2 |" in text and "runs pass every check" in text
     assert tables(out / "hard" / "summary.md") == tables(clone_out / "hard" / "summary.md")
     for name in csvs:
         assert (clone_out / name).read_bytes() == (out / name).read_bytes(), name
