@@ -200,7 +200,7 @@ def _markdown(budget: StudyBudget, level: str, steps: int, summary: pd.DataFrame
         "",
     ]
     if headline:
-        lines += [*_headline_intro(), *headline, *extra,
+        lines += [*headline, *extra,
                   "## Secondary: first hitting times of training episodes", "",
                   "Luck-prone (issue 25: an untrained actor and the shared seed decide most first hits); "
                   "the ladder above reads them on the post-prefill clock, paired.", ""]
@@ -273,13 +273,20 @@ def _markdown(budget: StudyBudget, level: str, steps: int, summary: pd.DataFrame
     return "\n".join(lines)
 
 
-def _headline_intro() -> list[str]:
+def _headline_intro(budget: StudyBudget, ladders: Sequence[pd.DataFrame]) -> list[str]:
+    """The result section's heading and how to read it; an interim look says so (fewer pairs than planned)."""
+    pairs = max((int(p) for table in ladders for p in table["pairs"]), default=0)
+    interim = ("" if pairs >= budget.seeds else
+               f" **Interim look: {pairs} of the {budget.seeds} planned pairs** (the budget's seeds). The "
+               f"declared verdict is read once, at {budget.seeds} pairs; a verdict before that is a look at "
+               "data still coming in, not the result (reading every look at 0.05 would raise the "
+               "false-positive rate).")
     return ["## Result: the oracle ladder (primary: reliable reach, paired by seed)", "",
             f"Each arm against {_name(REFERENCE_ALGO)} on the same seeds, from the evaluation curve (mode "
             "policy, fixed start angles): the median over seeds of the paired ratio (> 1: the arm is faster; "
             ">= / <= mark bounds a censored pair can move), Holm's p over the arms and the declared verdict; "
-            "held reach and the return area are secondary. Details, per seed and the precondition follow.",
-            ""]
+            "held reach and the return area are secondary. Details, per seed and the precondition follow."
+            + interim, ""]
 
 
 def _num(value: float, digits: int = 3) -> str:
@@ -456,7 +463,8 @@ def write_report(budget: StudyBudget, specs: Sequence[RunSpec], out: Path, comma
              *design_power_markdown(design, REFERENCE_ALGO, steps), *oracle_markdown(vs_oracle)]
     premise = precondition_line(checked)
     headline = headline_markdown([(level, ladder)], REFERENCE_ALGO)
-    headline += [premise, ""] if headline and premise else []
+    if headline:
+        headline = [*_headline_intro(budget, [ladder]), *headline, *([premise, ""] if premise else [])]
 
     paths = {name: out / name for name in OUTPUT_FILES}
     atomic_write_text(paths["hitting_times.csv"], hits.to_csv(index=False))
@@ -531,7 +539,8 @@ def _difficulty_markdown(budget: StudyBudget, frame: pd.DataFrame, reports: Sequ
     headline = headline_markdown([(report.level, report.ladder) for report in reports], REFERENCE_ALGO)
     if headline:
         premises = [f"`{r.level}`: {r.premise}" for r in reports if r.premise and not r.ladder.empty]
-        lines += [*_headline_intro(), *headline, *([" ".join(premises), ""] if premises else []),
+        lines += [*_headline_intro(budget, [r.ladder for r in reports]), *headline,
+                  *([" ".join(premises), ""] if premises else []),
                   "## Secondary: first hitting times of training episodes", ""]
     lines += [
         "First hitting time (env steps from the start of training) of each ring: median [95% bootstrap CI] "

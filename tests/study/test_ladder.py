@@ -157,3 +157,15 @@ def test_the_precondition_line_counts_passes_and_names_failures():
                                         "check; failing: md/seed_1.")
     assert precondition_line(items[:1]).endswith("1 of 1 runs pass every check.")
     assert precondition_line([]) == ""
+
+
+def test_a_result_at_fewer_pairs_than_the_budget_plans_is_marked_as_an_interim_look():
+    from md_bench.study.report import _headline_intro
+    from md_bench.study.three_ring import BUDGETS
+
+    mech = BUDGETS["mech"]  # plans 10 seeds, i.e. 10 pairs per arm
+    six = pd.DataFrame({"pairs": ["6", "6"]})
+    text = " ".join(_headline_intro(mech, [six]))
+    assert "**Interim look: 6 of the 10 planned pairs**" in text and "read once, at 10 pairs" in text
+    ten = pd.DataFrame({"pairs": ["10", "9"]})
+    assert "Interim" not in " ".join(_headline_intro(mech, [ten, six]))  # the largest pair count decides
