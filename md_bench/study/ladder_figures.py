@@ -76,6 +76,8 @@ def _ratio_panel(ax: plt.Axes, per_run: pd.DataFrame, table: pd.DataFrame, metri
                        facecolor="none" if hollow else colour, edgecolor=GUIDE if hollow else colour,
                        gid=kind)  # the pair's kind, for readers of the figure object (tests)
         median, p = _cell(table, metric, arm, "median_ratio"), _cell(table, metric, arm, "wilcoxon_p")
+        holm = _cell(table, metric, arm, "holm_p") if "holm_p" in table else ""
+        p += f"\nHolm {holm}" if holm not in ("", "-", "nan") else ""  # primary rows: the corrected p too
         if logs:
             ax.hlines(float(np.median(logs)) / math.log(2), x - 0.36, x + 0.36, color="black", lw=1.4,
                       zorder=4)
@@ -110,14 +112,14 @@ def plot_ladder(per_run: pd.DataFrame, table: pd.DataFrame, reference: str, budg
     """
     algos = list(dict.fromkeys(per_run["algo"]))
     arms = [a for a in algos if a != reference]
-    fig, axes = plt.subplots(2, 3, figsize=(3 * max(3.4, 0.9 * len(arms)) + 1.0, 6.4))
+    fig, axes = plt.subplots(2, 3, figsize=(3 * max(3.4, 0.9 * len(arms)) + 1.0, 6.8))
     offsets = _offsets([int(s) for s in per_run["seed"]])
     ratio_axes = [axes[0, 0], axes[0, 1], axes[1, 0], axes[1, 1]]
     widest = 1.0
     for ax, (metric, title) in zip(ratio_axes, PANELS, strict=True):
         if arms and reference in algos:
             widest = max(widest, _ratio_panel(ax, per_run, table, metric, reference, arms, offsets))
-        ax.set_title(title, fontsize=8.5, pad=30)
+        ax.set_title(title, fontsize=8.5, pad=38)
     top = math.ceil(widest + 0.25)
     ticks = list(range(-top, top + 1))
     for ax in ratio_axes:
@@ -128,7 +130,7 @@ def plot_ladder(per_run: pd.DataFrame, table: pd.DataFrame, reference: str, budg
         ax.set_ylabel(f"t_{label_of(reference)} / t_arm (log scale)", fontsize=7)
     if reference in algos:
         _area_panel(axes[0, 2], per_run, table, reference, arms, offsets)
-    axes[0, 2].set_title("evaluation-return area", fontsize=8.5, pad=30)
+    axes[0, 2].set_title("evaluation-return area", fontsize=8.5, pad=38)
     for ax in [*ratio_axes, axes[0, 2]]:
         names = [textwrap.fill(label_of(a), 12, break_long_words=False) for a in arms]
         ax.set_xticks(range(len(arms)), names, fontsize=7)
@@ -152,7 +154,8 @@ def plot_ladder(per_run: pd.DataFrame, table: pd.DataFrame, reference: str, budg
     ]
     legend.legend(handles=handles, loc="center", fontsize=7, frameon=False,
                   title=(f"seeds {seeds[0]}-{seeds[-1]}, left to right in each arm;\nbudget {budget:,} env "
-                         "steps; text: ladder.csv" if seeds else "no seeds"), title_fontsize=7)
+                         "steps; text: ladder.csv;\np: Wilcoxon signed-rank; Holm: corrected over\nthe "
+                         "arms (the primary metrics)" if seeds else "no seeds"), title_fontsize=7)
     fig.suptitle(f"The oracle ladder, paired by seed against {label_of(reference)} (same env starts and "
                  "prefill).\nReliable reach: the first evaluation from which on >= 80% of the fixed-start "
                  "episodes (mode policy) reach the ring within 500 steps", fontsize=9)

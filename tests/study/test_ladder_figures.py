@@ -33,7 +33,9 @@ def _points(ax) -> dict[tuple[float, float], str | None]:
 
 def test_ladder_figure_puts_each_pair_at_its_log2_ratio_with_bounds_and_table_text(tmp_path):
     table = pd.DataFrame([{"metric": "reach2", "arm": "md", "median_ratio": "≥ 2.00x [1.33x, ≥ 3.00x]",
-                           "wilcoxon_p": "0.750 (exact, 3 pairs)"},
+                           "wilcoxon_p": "0.750 (exact, 3 pairs)", "holm_p": "1.000"},
+                          {"metric": "held2", "arm": "md", "median_ratio": "≥ 2.00x [1.33x, ≥ 3.00x]",
+                           "wilcoxon_p": "0.750 (exact, 3 pairs)", "holm_p": "-"},
                           {"metric": "auc", "arm": "md", "wilcoxon_p": "-",
                            "median_ratio": "+13.3 [-70.0, +60.0] (mean difference)"}])
     fig = plot_ladder(_per_run(), table, "dreamerv3", 30000)
@@ -51,7 +53,9 @@ def test_ladder_figure_puts_each_pair_at_its_log2_ratio_with_bounds_and_table_te
     bars = [c.get_segments()[0] for c in ring2.collections if isinstance(c, LineCollection)]
     assert [round(float(seg[0, 1]), 3) for seg in bars] == [1.0, 0.0]  # medians: log2 of (2x, 1x, 1/3x); tie
     texts = [t.get_text() for t in ring2.texts]
-    assert texts[0] == "≥ 2.00x\np 0.750\n3 pairs" and texts[1] == "1 pairs"  # copied from the table
+    # copied from the table; a primary row adds its Holm p, a secondary one (held2: "-") does not
+    assert texts[0] == "≥ 2.00x\np 0.750\nHolm 1.000\n3 pairs" and texts[1] == "1 pairs"
+    assert held2.texts[0].get_text() == "≥ 2.00x\np 0.750\n3 pairs"
     area_points = _points(area)
     assert set(area_points) == {(-0.28, 60.0), (0.0, 30.0), (0.28, -50.0), (1.0, -10.0)}  # arm - reference
     area_bars = [round(float(c.get_segments()[0][0, 1]), 3) for c in area.collections
