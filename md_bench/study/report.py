@@ -289,6 +289,22 @@ def _headline_intro(budget: StudyBudget, ladders: Sequence[pd.DataFrame]) -> lis
             + interim, ""]
 
 
+def _result_section(budget: StudyBudget, levels: Sequence[tuple[str, pd.DataFrame, str]],
+                    name_levels: bool) -> list[str]:
+    """The result at the head of a summary.md: heading, the ladder's rows, the precondition counts.
+
+    ``levels`` holds (level, ladder.csv frame, precondition line); empty when no level has a ladder.
+    ``name_levels`` prefixes each precondition line with its level (the summary over levels).
+    """
+    table = headline_markdown([(level, ladder) for level, ladder, _ in levels], REFERENCE_ALGO)
+    if not table:
+        return []
+    premises = [f"`{level}`: {premise}" if name_levels else premise
+                for level, ladder, premise in levels if premise and not ladder.empty]
+    return [*_headline_intro(budget, [ladder for _, ladder, _ in levels]), *table,
+            *([" ".join(premises), ""] if premises else [])]
+
+
 def _num(value: float, digits: int = 3) -> str:
     return "-" if not np.isfinite(value) else f"{value:.{digits}f}"
 
@@ -462,9 +478,7 @@ def write_report(budget: StudyBudget, specs: Sequence[RunSpec], out: Path, comma
              *ladder_markdown(per_run, ladder, REFERENCE_ALGO, steps, prefill),
              *design_power_markdown(design, REFERENCE_ALGO, steps), *oracle_markdown(vs_oracle)]
     premise = precondition_line(checked)
-    headline = headline_markdown([(level, ladder)], REFERENCE_ALGO)
-    if headline:
-        headline = [*_headline_intro(budget, [ladder]), *headline, *([premise, ""] if premise else [])]
+    headline = _result_section(budget, [(level, ladder, premise)], name_levels=False)
 
     paths = {name: out / name for name in OUTPUT_FILES}
     atomic_write_text(paths["hitting_times.csv"], hits.to_csv(index=False))
@@ -536,12 +550,9 @@ def _difficulty_markdown(budget: StudyBudget, frame: pd.DataFrame, reports: Sequ
         "figures and the runs left out are in `<level>/summary.md`.", "",
     ]
     lines += [_level_line(report.level) for report in reports] + [""]
-    headline = headline_markdown([(report.level, report.ladder) for report in reports], REFERENCE_ALGO)
-    if headline:
-        premises = [f"`{r.level}`: {r.premise}" for r in reports if r.premise and not r.ladder.empty]
-        lines += [*_headline_intro(budget, [r.ladder for r in reports]), *headline,
-                  *([" ".join(premises), ""] if premises else []),
-                  "## Secondary: first hitting times of training episodes", ""]
+    result = _result_section(budget, [(r.level, r.ladder, r.premise) for r in reports], name_levels=True)
+    if result:
+        lines += [*result, "## Secondary: first hitting times of training episodes", ""]
     lines += [
         "First hitting time (env steps from the start of training) of each ring: median [95% bootstrap CI] "
         "over seeds, censored runs counted as the budget (>= marks a lower bound). Ratio: "
