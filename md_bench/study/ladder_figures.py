@@ -76,7 +76,7 @@ def _ratio_panel(ax: plt.Axes, per_run: pd.DataFrame, table: pd.DataFrame, metri
                        facecolor="none" if hollow else colour, edgecolor=GUIDE if hollow else colour,
                        gid=kind)  # the pair's kind, for readers of the figure object (tests)
         median, p = _cell(table, metric, arm, "median_ratio"), _cell(table, metric, arm, "wilcoxon_p")
-        holm = _cell(table, metric, arm, "holm_p") if "holm_p" in table else ""
+        holm = _cell(table, metric, arm, "holm_p")
         p += f"\nHolm {holm}" if holm not in ("", "-", "nan") else ""  # primary rows: the corrected p too
         if logs:
             ax.hlines(float(np.median(logs)) / math.log(2), x - 0.36, x + 0.36, color="black", lw=1.4,
