@@ -33,7 +33,7 @@ import numpy as np
 import pandas as pd
 from scipy import optimize, stats
 
-from md_bench.study.ladder import PRIMARY_METRICS, metric_times
+from md_bench.study.ladder import PRIMARY_METRICS, holm_families, metric_times
 from md_bench.study.paired import Time, paired_log_ratios, wilcoxon_p
 
 __all__ = ["DESIGN_POWER_COLUMNS", "MAX_SIMS", "PAIR_COUNTS", "PAIR_SDS", "censored_lognormal_fit",
@@ -228,7 +228,7 @@ def ladder_design_power(per_run: pd.DataFrame, reference: str, budget: float, si
     """``design_power_rows`` for the ladder's primary metrics, from ``ladder_runs`` rows.
 
     The pair counts are the most seeds any arm shares with ``reference`` and ``PAIR_COUNTS``; Holm runs
-    over every arm other than the reference, as the verdict's does.
+    over the largest family the verdict corrects over (``ladder.holm_families``): the strictest step.
     """
     if per_run.empty or reference not in set(per_run["algo"]):
         return pd.DataFrame(columns=list(DESIGN_POWER_COLUMNS))
@@ -240,4 +240,5 @@ def ladder_design_power(per_run: pd.DataFrame, reference: str, budget: float, si
         return pd.DataFrame(columns=list(DESIGN_POWER_COLUMNS))
     times = {m: {a: metric_times(per_run[per_run["algo"] == a], m) for a in arms} for m in PRIMARY_METRICS}
     counts = sorted({shared, *PAIR_COUNTS})
-    return design_power_rows(times, reference, budget, len(arms) - 1, counts, sims=sims, seed=seed)
+    holm_arms = max(len(counted) for _, counted in holm_families([a for a in arms if a != reference]))
+    return design_power_rows(times, reference, budget, holm_arms, counts, sims=sims, seed=seed)

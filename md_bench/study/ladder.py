@@ -17,8 +17,9 @@ Metrics per run (docs/study.md, "Reliable reach and paired statistics"):
 - first hitting time by the training policy, on the post-prefill clock (secondary; luck-prone).
 
 The verdict (declared before seeds 4-9 of the mech ladder ran): on each primary metric, Holm's correction
-over the arms, and "arm faster"/"arm slower" only where the median ratio's bounds cannot move it across 1
-(``verdict``). Each arm is also compared with the oracle arm, the upper bound (secondary, no verdict).
+over the arms of a declared family (``HOLM_FAMILIES``), and "arm faster"/"arm slower" only where the median
+ratio's bounds cannot move it across 1 (``verdict``). Each arm is also compared with the oracle arm, the
+upper bound (secondary, no verdict).
 
 Nothing here imports torch.
 """
@@ -46,17 +47,17 @@ from md_bench.study.power import informative_log_ratios, log_ratio_sd, power_row
 from md_bench.study.reach import post_prefill_hits, reliable_reach, return_auc
 from md_bench.study.rundata import RunData, read_eval_episodes
 
-__all__ = ["LADDER_COLUMNS", "ORACLE_ALGO", "RUN_COLUMNS", "TIME_METRICS", "area_differences",
-           "headline_markdown", "ladder_markdown", "ladder_rows", "ladder_tables", "metric_times",
-           "oracle_markdown",
-           "per_seed_markdown", "point_of", "run_metrics", "verdict", "without_note"]
+__all__ = ["HOLM_FAMILIES", "LADDER_COLUMNS", "ORACLE_ALGO", "RUN_COLUMNS", "TIME_METRICS",
+           "area_differences", "headline_markdown", "holm_families", "ladder_markdown", "ladder_rows",
+           "ladder_tables", "metric_times", "oracle_markdown", "per_seed_markdown", "point_of", "run_metrics",
+           "verdict", "without_note"]
 
 RUN_COLUMNS = ("algo", "seed", "reach2", "reach2_censored", "reach3", "reach3_censored", "held2",
                "held2_censored", "held3", "held3_censored", "auc",
                "hit2_post", "hit2_censored", "hit3_post", "hit3_censored", "evaluations")
 LADDER_COLUMNS = ("metric", "arm", "runs", "pairs", "censored", "median_ratio", "wilcoxon_p", "holm_p",
-                  "verdict", "km_median", "rmst", "rmst_difference", "sd_log_ratio", "power_2x", "power_4.2x",
-                  "seeds_80_2x", "seeds_80_4.2x")
+                  "verdict", "holm_family", "km_median", "rmst", "rmst_difference", "sd_log_ratio",
+                  "power_2x", "power_4.2x", "seeds_80_2x", "seeds_80_4.2x")
 #: The metrics compared as times (smaller is better), with how a run's time is read.
 TIME_METRICS = ("reach2", "reach3", "held2", "held3", "hit2", "hit3")
 #: The upper-bound arm (oracle starts): the MD arms are also compared with it, as a secondary table.
@@ -65,6 +66,15 @@ ORACLE_ALGO = "dreamerv3_oracle"
 PRIMARY_METRICS = ("reach2", "reach3")
 #: The family-wise error rate of the verdicts (declared 2026-12-21, before seeds 4-9 of the mech ladder ran).
 ALPHA = 0.05
+#: The Holm families of the primary verdicts, each declared before its arms' runs. Inside a family the
+#: correction runs over every declared arm, run or not: an arm without pairs enters as p = 1, so a later
+#: arm's runs can only lower the others' Holm p, and adding arms never moves a reading already declared. Arms
+#: in no family (a user's own ladder) form one family of those present.
+HOLM_FAMILIES = (
+    ("dreamerv3_oracle", "md", "md_literal"),  # declared before seeds 4-9 of the mech ladder ran
+    # declared before coverage seeds 0 and 2-9 ran (seed 1 had: it never left ring 1, as DreamerV3's did)
+    ("dreamerv3_coverage", "md_identity_g", "md_online_psi", "md_guarded"),
+)
 #: Passing evaluations in a row that make a held reach (every 1k env steps: the step and the next 2k).
 HELD_STREAK = 3
 
@@ -158,7 +168,8 @@ def ladder_rows(per_run: pd.DataFrame, prefill: int, budget: int, reference: str
                     "rmst_difference": "-"})
     read = _verdicts(results) if verdicts else {}
     for row in out:
-        row["holm_p"], row["verdict"] = read.get((row["metric"], row["arm"]), ("-", "-"))
+        row["holm_p"], row["verdict"], row["holm_family"] = read.get((row["metric"], row["arm"]),
+                                                                     ("-", "-", "-"))
     return pd.DataFrame(out, columns=list(LADDER_COLUMNS))
 
 
@@ -187,14 +198,33 @@ def verdict(result: PairedResult, holm_p: float, alpha: float = ALPHA) -> str:
     return "undetermined (the bounds allow either side of 1)"
 
 
-def _verdicts(results: dict[tuple[str, str], PairedResult]) -> dict[tuple[str, str], tuple[str, str]]:
-    """(metric, arm) -> (Holm p over the arms of that metric, verdict), for the primary metrics."""
+def holm_families(arms: Sequence[str]) -> list[tuple[list[str], tuple[str, ...]]]:
+    """(the arms present, the arms the correction counts) per Holm family of ``arms``, in ``arms``' order.
+
+    A declared family (``HOLM_FAMILIES``) with an arm present counts all its declared arms; the arms in no
+    declared family make one family of themselves.
+    """
+    out = []
+    for family in HOLM_FAMILIES:
+        present = [a for a in arms if a in family]
+        if present:
+            out.append((present, family))
+    rest = [a for a in arms if not any(a in family for family in HOLM_FAMILIES)]
+    return [*out, (rest, tuple(rest))] if rest else out
+
+
+def _verdicts(results: dict[tuple[str, str], PairedResult]) -> dict[tuple[str, str], tuple[str, str, str]]:
+    """(metric, arm) -> (Holm p within the arm's family, verdict, the family), for the primary metrics."""
     out = {}
     for metric in PRIMARY_METRICS:
-        keys = [k for k in results if k[0] == metric]
-        adjusted = holm_adjust(np.array([results[k].wilcoxon_p for k in keys]))
-        for key, p in zip(keys, adjusted, strict=True):
-            out[key] = (format_p(float(p)), verdict(results[key], float(p)))
+        arms = [arm for m, arm in results if m == metric]
+        for present, counted in holm_families(arms):
+            unrun = [math.nan] * (len(counted) - len(present))  # declared arms without pairs: p = 1
+            p = [results[(metric, a)].wilcoxon_p for a in present] + unrun
+            adjusted = holm_adjust(np.array(p))[:len(present)]
+            name = f"{len(counted)} arms: " + ", ".join(counted)
+            for arm, q in zip(present, adjusted, strict=True):
+                out[(metric, arm)] = (format_p(float(q)), verdict(results[(metric, arm)], float(q)), name)
     return out
 
 
@@ -213,6 +243,12 @@ def without_note(cell: Any) -> str:
 def point_of(cell: Any) -> str:
     """The point part of a ladder.csv text cell, before its interval and note: "1.2x [0.9x, 2x]" -> "1.2x"."""
     return without_note(str(cell).split(" [")[0])
+
+
+def _families_text(table: pd.DataFrame) -> str:
+    """The Holm families of a ladder table's primary rows, as "3 arms: a, b, c; 4 arms: ..."."""
+    families = [f for f in dict.fromkeys(table.get("holm_family", pd.Series(dtype=str))) if f != "-"]
+    return "; ".join(families) if families else "none"
 
 
 def _num(value: Any, digits: int = 2) -> str:
@@ -270,7 +306,9 @@ def ladder_markdown(per_run: pd.DataFrame, table: pd.DataFrame, reference: str, 
              "values).", "",
              "The verdict (declared 2026-12-21, before seeds 4-9 of the mech ladder): reliable reach of "
              "ring 2 and, separately, ring 3 are the primary metrics; in each, Holm's correction runs over "
-             f"the arms, and an arm is *faster* (*slower*) when its Holm p is under {ALPHA} and its median "
+             "the arms of one family (" + _families_text(table) + "; a declared family counts its arms not "
+             f"yet run as p = 1), and an arm is *faster* (*slower*) when its Holm p is under {ALPHA} and "
+             "its median "
              "ratio is above (below) 1 in a way its bounds cannot move across 1. Otherwise there is no "
              "detectable difference at that many pairs. Held reach, first hits and the return area are "
              "secondary: reported, not corrected, not a verdict.", ""]

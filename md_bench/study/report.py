@@ -275,16 +275,27 @@ def _markdown(budget: StudyBudget, level: str, steps: int, summary: pd.DataFrame
 
 def _headline_intro(budget: StudyBudget, ladders: Sequence[pd.DataFrame]) -> list[str]:
     """The result section's heading and how to read it; an interim look says so (fewer pairs than planned)."""
-    pairs = max((int(p) for table in ladders for p in table["pairs"]), default=0)
-    interim = ("" if pairs >= budget.seeds else
-               f" **Interim look: {pairs} of the {budget.seeds} planned pairs** (the budget's seeds). The "
-               f"declared verdict is read once, at {budget.seeds} pairs; a verdict before that is a look at "
-               "data still coming in, not the result (reading every look at 0.05 would raise the "
-               "false-positive rate).")
+    fewest: dict[str, int] = {}  # arm -> its fewest pairs over the levels
+    for table in ladders:
+        for arm, pairs in zip(table["arm"], table["pairs"], strict=True):
+            fewest[arm] = min(fewest.get(arm, int(pairs)), int(pairs))
+    short = {arm: n for arm, n in fewest.items() if n < budget.seeds}
+    if not short:
+        look = ""
+    elif len(short) == len(fewest) and len(set(short.values())) == 1:
+        look = f"**Interim look: {next(iter(short.values()))} of the {budget.seeds} planned pairs**"
+    else:
+        look = "**Interim look for " + ", ".join(f"`{arm}` ({n} of the {budget.seeds} planned pairs)"
+                                                 for arm, n in short.items()) + "**"
+    interim = ("" if not short else
+               f" {look} (the budget's seeds). The declared verdict is read once, at {budget.seeds} pairs; a "
+               "verdict before that is a look at data still coming in, not the result (reading every look at "
+               "0.05 would raise the false-positive rate).")
     return ["## Result: the oracle ladder (primary: reliable reach, paired by seed)", "",
             f"Each arm against {_name(REFERENCE_ALGO)} on the same seeds, from the evaluation curve (mode "
             "policy, fixed start angles): the median over seeds of the paired ratio (> 1: the arm is faster; "
-            ">= / <= mark bounds a censored pair can move), Holm's p over the arms and the declared verdict; "
+            ">= / <= mark bounds a censored pair can move), Holm's p over the arm's declared family and the "
+            "declared verdict; "
             "held reach and the return area are secondary. Details, per seed and the precondition follow."
             + interim, ""]
 

@@ -157,3 +157,15 @@ def test_ladder_design_power_states_its_design():
         empty = ladder_design_power(frame, "dreamerv3", 30_000, sims=50)
         assert empty.empty and list(empty.columns) == list(DESIGN_POWER_COLUMNS)
         assert design_power_markdown(empty, "dreamerv3", 30_000) == []
+
+
+def test_ladder_design_power_takes_the_largest_declared_holm_family():
+    """Two arms of the first family (3 declared) and one of the later (4 declared): Holm over 4."""
+    rows = [("dreamerv3", s, 20_000 + 1000 * s, False, 30_000, True) for s in range(3)]
+    rows += [(arm, s, 10_000 + 1000 * s, False, 15_000, False) for arm in ("dreamerv3_oracle", "md")
+             for s in range(3)]
+    first = ladder_design_power(_per_run(rows), "dreamerv3", 30_000, sims=20)
+    assert (first["holm_arms"] == 3).all()  # md_literal, not run, still counts
+    rows += [("dreamerv3_coverage", s, 12_000, False, 16_000, False) for s in range(3)]
+    both = ladder_design_power(_per_run(rows), "dreamerv3", 30_000, sims=20)
+    assert (both["holm_arms"] == 4).all()

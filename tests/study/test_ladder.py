@@ -6,6 +6,7 @@ import pandas as pd
 
 from md_bench.study.ladder import (
     headline_markdown,
+    holm_families,
     ladder_markdown,
     ladder_rows,
     ladder_tables,
@@ -164,8 +165,55 @@ def test_a_result_at_fewer_pairs_than_the_budget_plans_is_marked_as_an_interim_l
     from md_bench.study.three_ring import BUDGETS
 
     mech = BUDGETS["mech"]  # plans 10 seeds, i.e. 10 pairs per arm
-    six = pd.DataFrame({"pairs": ["6", "6"]})
+    six = pd.DataFrame({"arm": ["md", "md_literal"], "pairs": ["6", "6"]})
     text = " ".join(_headline_intro(mech, [six]))
     assert "**Interim look: 6 of the 10 planned pairs**" in text and "read once, at 10 pairs" in text
-    ten = pd.DataFrame({"pairs": ["10", "9"]})
-    assert "Interim" not in " ".join(_headline_intro(mech, [ten, six]))  # the largest pair count decides
+    ten = pd.DataFrame({"arm": ["md", "md_literal"], "pairs": ["10", "10"]})
+    assert "Interim" not in " ".join(_headline_intro(mech, [ten]))
+    # an arm that joined later is an interim look of its own, named, while the others are read in full
+    later = pd.DataFrame({"arm": ["md", "md", "dreamerv3_coverage"], "pairs": ["10", "10", "8"]})
+    text = " ".join(_headline_intro(mech, [later]))
+    assert "**Interim look for `dreamerv3_coverage` (8 of the 10 planned pairs)**" in text
+    assert "`md`" not in text
+    # an arm's fewest pairs over the levels decide
+    assert "Interim look for `md_literal` (6 of" in " ".join(_headline_intro(mech, [ten, six.iloc[1:]]))
+
+
+def _holm_row(table, arm):
+    return table[(table["metric"] == "reach2") & (table["arm"] == arm)].iloc[0]
+
+
+def test_holm_runs_within_declared_families_counting_arms_not_yet_run(tmp_path):
+    """6 pairs all 2x faster: Wilcoxon p 2 / 2**6 = 0.03125 each; Holm's m is the family's declared size."""
+    runs = [_run(tmp_path, "dreamerv3", s, 6000, 50.0) for s in range(6)]
+    for arm in ("dreamerv3_oracle", "md", "dreamerv3_coverage", "mine"):
+        runs += [_run(tmp_path, arm, s, 3000, 100.0) for s in range(6)]
+    per_run, table = ladder_tables(runs, prefill=1000, budget=BUDGET, n_boot=200)
+    oracle, md, coverage, mine = (_holm_row(table, a) for a in ("dreamerv3_oracle", "md",
+                                                                 "dreamerv3_coverage", "mine"))
+    assert oracle["wilcoxon_p"].startswith("0.031") and coverage["wilcoxon_p"].startswith("0.031")
+    # the first family counts md_literal (not run) as p = 1: 3 x 0.03125, then max(., 2 x 0.03125)
+    assert oracle["holm_p"] == md["holm_p"] == "0.094"
+    assert oracle["holm_family"] == "3 arms: dreamerv3_oracle, md, md_literal"
+    assert oracle["verdict"] == "no detectable difference at 6 pairs"
+    # the later family counts its 3 arms not yet run: 4 x 0.03125; the oracle family's p does not move
+    assert coverage["holm_p"] == "0.125"
+    assert coverage["holm_family"] == "4 arms: dreamerv3_coverage, md_identity_g, md_online_psi, md_guarded"
+    # an arm in no declared family is a family of the undeclared arms present: here alone, uncorrected
+    assert mine["holm_p"] == "0.031" and mine["holm_family"] == "1 arms: mine"
+    assert mine["verdict"] == "arm faster"
+    assert set(table.loc[table["metric"] == "held2", "holm_family"]) == {"-"}  # secondary: no family
+    text = "\n".join(ladder_markdown(per_run, table, "dreamerv3", BUDGET, 1000))
+    assert "(3 arms: dreamerv3_oracle, md, md_literal; 4 arms: dreamerv3_coverage," in text
+    # without the later family's arm, the first family's readings are the same: adding arms moves nothing
+    _, fewer = ladder_tables([r for r in runs if r.algo != "dreamerv3_coverage"], prefill=1000,
+                             budget=BUDGET, n_boot=200)
+    assert _holm_row(fewer, "dreamerv3_oracle")["holm_p"] == "0.094"
+
+
+def test_holm_families_group_the_arms_present():
+    assert holm_families(["md", "mine", "dreamerv3_guarded", "md_guarded"]) == [
+        (["md"], ("dreamerv3_oracle", "md", "md_literal")),
+        (["md_guarded"], ("dreamerv3_coverage", "md_identity_g", "md_online_psi", "md_guarded")),
+        (["mine", "dreamerv3_guarded"], ("mine", "dreamerv3_guarded"))]
+    assert holm_families([]) == []
