@@ -26,7 +26,7 @@ from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Wedge  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
-from md_bench.analysis.palette import colour_of  # noqa: E402
+from md_bench.analysis.palette import method_colours  # noqa: E402
 from md_bench.study.landscape import Landscape, ring_mask  # noqa: E402
 from md_bench.study.three_ring import ALGO_NAMES  # noqa: E402
 from md_envs.three_ring.geometry import RingGeometry  # noqa: E402
@@ -45,7 +45,6 @@ __all__ = [
 ]
 
 _GENERATED, _REPLAYED = "#E69F00", "#0072B2"  # Okabe-Ito orange and blue: apart for colour-blind readers
-_ALGO_COLOURS = {a: colour_of(a) for a in ("md", "dreamerv3", "expert", "random")}  # the analysis palette
 _GUIDE = "#595959"
 #: Red minus max(green, blue) below this is floor or wall, not ball (the ball's is 184, the amber floor's 30).
 _REDNESS_FLOOR = 60.0
@@ -228,21 +227,23 @@ def plot_curves(
     """
     fig, (ax_ret, ax_ring) = plt.subplots(1, 2, figsize=(9, 3.4))
     grid = np.linspace(0, budget, 201)
+    # the analysis palette, no two methods of the figure alike
+    colours = method_colours([*returns, *rings, *reference_returns])
     for algo, curves in returns.items():
-        colour = _ALGO_COLOURS.get(algo, colour_of(algo))
+        colour = colours[algo]
         for x, y in curves:
             ax_ret.plot(x, y, color=colour, lw=0.5, alpha=0.3)
         ax_ret.plot(grid, _mean_curve(curves, grid), color=colour, lw=1.8,
                     label=f"{label_of(algo)} ({len(curves)} seed{'s' if len(curves) != 1 else ''})")
     for policy, value in reference_returns.items():
-        ax_ret.axhline(value, color=_ALGO_COLOURS.get(policy, _GUIDE), ls="--", lw=0.9,
+        ax_ret.axhline(value, color=colours[policy], ls="--", lw=0.9,
                        label=f"{label_of(policy)} (mean return {value:.0f})")
     for algo, curves in rings.items():
-        colour = _ALGO_COLOURS.get(algo, colour_of(algo))
+        colour = colours[algo]
         for ring, dash in ((2, "-"), (3, "--")):
             ax_ring.step(grid, reached_fraction(curves, ring, grid), where="post", color=colour, ls=dash,
                          lw=1.5)
-    algo_handles = [Line2D([], [], color=_ALGO_COLOURS.get(a, colour_of(a)), lw=1.5,
+    algo_handles = [Line2D([], [], color=colours[a], lw=1.5,
                            label=f"{label_of(a)} ({len(c)} run{'s' * (len(c) != 1)})")
                     for a, c in rings.items()]
     ring_handles = [Line2D([], [], color=_GUIDE, ls=d, lw=1.5, label=f"ring {k}")
@@ -347,11 +348,12 @@ def plot_hitting_vs_difficulty(summary: Any, levels: Sequence[str], budget: int,
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), sharey=True)
     x_of = {level: i for i, level in enumerate(levels)}
     algos = list(dict.fromkeys(summary["algo"]))
+    colours = method_colours(algos)  # the analysis palette, no two methods of the figure alike
     width = 0.7 / max(1, len(algos))
     rng = np.random.default_rng(0)  # jitter of the per-seed dots only
     for ax, ring in zip(axes, (2, 3), strict=True):
         for j, algo in enumerate(algos):
-            colour = _ALGO_COLOURS.get(algo, colour_of(algo))
+            colour = colours[algo]
             dodge = (j - (len(algos) - 1) / 2) * width
             rows = summary[summary["algo"] == algo]
             x = np.array([x_of[d] for d in rows["difficulty"]], dtype=float) + dodge
@@ -389,7 +391,7 @@ def plot_hitting_vs_difficulty(summary: Any, levels: Sequence[str], budget: int,
         ax.set_xlabel("difficulty (categorical)")
         ax.grid(axis="y", alpha=0.3, lw=0.5)
     axes[0].set_ylabel("env steps (log)")
-    handles = [Line2D([], [], ls="", marker="D", color=_ALGO_COLOURS.get(a, colour_of(a)),
+    handles = [Line2D([], [], ls="", marker="D", color=colours[a],
                       markeredgecolor="black", markeredgewidth=0.5, label=label_of(a)) for a in algos]
     handles += [
         Line2D([], [], ls="", marker="D", markerfacecolor="white", markeredgecolor=_GUIDE,

@@ -26,7 +26,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.ticker import FixedLocator, NullLocator  # noqa: E402
 
-from md_bench.analysis.palette import GUIDE, colour_of  # noqa: E402
+from md_bench.analysis.palette import GUIDE, method_colours  # noqa: E402
 from md_bench.study.figures import label_of  # noqa: E402
 from md_bench.study.ladder import HELD_STREAK, area_differences, metric_times, point_of  # noqa: E402
 from md_bench.study.paired import paired_log_ratios  # noqa: E402
@@ -63,11 +63,12 @@ def _ratio_panel(ax: plt.Axes, per_run: pd.DataFrame, table: pd.DataFrame, metri
                  arms: Sequence[str], offsets: Mapping[int, float]) -> float:
     """One metric's per-seed ratios t_reference / t_arm (log2 scale); returns the largest |log2| drawn."""
     ref_times = metric_times(per_run[per_run["algo"] == reference], metric)
+    colours = method_colours([reference, *arms])  # the analysis palette, no two arms of the figure alike
     widest = 1.0
     for x, arm in enumerate(arms):
         arm_times = metric_times(per_run[per_run["algo"] == arm], metric)
         seeds, logs, kinds = paired_log_ratios(ref_times, arm_times)
-        colour = colour_of(arm)
+        colour = colours[arm]
         for seed, log, kind in zip(seeds, logs, kinds, strict=True):
             y = log / math.log(2)
             widest = max(widest, abs(y))
@@ -89,9 +90,10 @@ def _ratio_panel(ax: plt.Axes, per_run: pd.DataFrame, table: pd.DataFrame, metri
 def _area_panel(ax: plt.Axes, per_run: pd.DataFrame, table: pd.DataFrame, reference: str,
                 arms: Sequence[str], offsets: Mapping[int, float]) -> None:
     """Per seed: the arm's evaluation-return area minus the reference's; the bar is the mean over pairs."""
+    colours = method_colours([reference, *arms])
     for x, arm in enumerate(arms):
         seeds, diff = area_differences(per_run, reference, arm)
-        ax.scatter([x + offsets[s] for s in seeds], diff, s=22, color=colour_of(arm), zorder=3)
+        ax.scatter([x + offsets[s] for s in seeds], diff, s=22, color=colours[arm], zorder=3)
         if diff.size:
             ax.hlines(float(diff.mean()), x - 0.36, x + 0.36, color="black", lw=1.4, zorder=4)
         mean = _cell(table, "auc", arm, "median_ratio")
@@ -191,8 +193,9 @@ def plot_evaluation(curves: Mapping[str, Sequence[pd.DataFrame]], budget: int,
     columns = (("return", "evaluation return (mean of the fixed starts)"),
                ("ring2", "fraction of fixed starts reaching ring 2"),
                ("ring3", "fraction of fixed starts reaching ring 3"))
+    colours = method_colours(curves)  # the analysis palette, no two arms of the figure alike
     for algo, frames in curves.items():
-        colour = colour_of(algo)
+        colour = colours[algo]
         frames = [f for f in frames if not f.empty]
         if not frames:
             continue

@@ -101,3 +101,21 @@ def test_evaluation_figure_draws_the_mean_over_seeds_and_the_threshold(tmp_path)
     assert any(line.get_ydata()[0] == 0.8 and line.get_linestyle() == ":" for line in ring3.get_lines())
     fig.savefig(tmp_path / "evaluation.png")
     assert matplotlib.image.imread(tmp_path / "evaluation.png").shape[2] in (3, 4)
+
+
+def test_every_arm_of_the_ladder_has_a_colour_of_its_own_in_one_figure():
+    """Eight arms, two pairs of which hash to one colour (oracle/coverage, md_literal/md_online_psi)."""
+    one = evaluation_frame(_evals())
+    arms = ["dreamerv3", "dreamerv3_oracle", "md", "md_literal", "dreamerv3_coverage", "md_identity_g",
+            "md_online_psi", "md_guarded"]
+    fig = plot_evaluation({arm: [one] for arm in arms}, 4000)
+    thick = [line for line in fig.axes[0].get_lines() if line.get_linewidth() == 1.8]
+    assert len(thick) == len(arms) and len({to_rgba(line.get_color()) for line in thick}) == len(arms)
+    assert {to_rgba("#0072B2"), to_rgba("#D55E00")} <= {to_rgba(line.get_color()) for line in thick}
+    per_run = pd.concat([_per_run().assign(algo=arm) for arm in arms], ignore_index=True)
+    per_run = per_run.drop_duplicates(["algo", "seed"])
+    table = pd.DataFrame(columns=["metric", "arm", "median_ratio", "wilcoxon_p", "holm_p"])
+    ring2 = plot_ladder(per_run, table, "dreamerv3", 30000).axes[0]
+    faces = {to_rgba(tuple(c.get_facecolor()[0])) for c in ring2.collections
+             if isinstance(c, PathCollection) and c.get_gid() == "exact"}
+    assert len(faces) == len(arms) - 1  # every arm but the reference: one colour each
