@@ -19,7 +19,7 @@ Metrics per run (docs/study.md, "Reliable reach and paired statistics"):
 The verdict (declared before seeds 4-9 of the mech ladder ran): on each primary metric, Holm's correction
 over the arms of a declared family (``HOLM_FAMILIES``), and "arm faster"/"arm slower" only where the median
 ratio's bounds cannot move it across 1 (``verdict``). Each arm is also compared with the oracle arm, the
-upper bound (secondary, no verdict).
+upper bound, and with coverage starts, coverage without targeting (secondary, no verdict).
 
 Nothing here imports torch.
 """
@@ -47,10 +47,10 @@ from md_bench.study.power import informative_log_ratios, log_ratio_sd, power_row
 from md_bench.study.reach import post_prefill_hits, reliable_reach, return_auc
 from md_bench.study.rundata import RunData, read_eval_episodes
 
-__all__ = ["HOLM_FAMILIES", "LADDER_COLUMNS", "ORACLE_ALGO", "RUN_COLUMNS", "TIME_METRICS",
-           "area_differences", "headline_markdown", "holm_families", "ladder_markdown", "ladder_rows",
-           "ladder_tables", "metric_times", "oracle_markdown", "per_seed_markdown", "point_of", "run_metrics",
-           "verdict", "without_note"]
+__all__ = ["COVERAGE_ALGO", "HOLM_FAMILIES", "LADDER_COLUMNS", "ORACLE_ALGO", "RUN_COLUMNS",
+           "TIME_METRICS", "against_markdown", "area_differences", "coverage_markdown", "headline_markdown",
+           "holm_families", "ladder_markdown", "ladder_rows", "ladder_tables", "metric_times",
+           "oracle_markdown", "per_seed_markdown", "point_of", "run_metrics", "verdict", "without_note"]
 
 RUN_COLUMNS = ("algo", "seed", "reach2", "reach2_censored", "reach3", "reach3_censored", "held2",
                "held2_censored", "held3", "held3_censored", "auc",
@@ -62,6 +62,8 @@ LADDER_COLUMNS = ("metric", "arm", "runs", "pairs", "censored", "median_ratio", 
 TIME_METRICS = ("reach2", "reach3", "held2", "held3", "hit2", "hit3")
 #: The upper-bound arm (oracle starts): the MD arms are also compared with it, as a secondary table.
 ORACLE_ALGO = "dreamerv3_oracle"
+#: Coverage without targeting: the other arms are also compared with it (targeting vs coverage; secondary).
+COVERAGE_ALGO = "dreamerv3_coverage"
 #: The primary metrics (issue 25): each is one family for Holm's correction over the arms, and gets a verdict.
 PRIMARY_METRICS = ("reach2", "reach3")
 #: The family-wise error rate of the verdicts (declared 2026-12-21, before seeds 4-9 of the mech ladder ran).
@@ -374,15 +376,26 @@ def headline_markdown(tables: Sequence[tuple[str, pd.DataFrame]], reference: str
 
 def oracle_markdown(table: pd.DataFrame, oracle: str = ORACLE_ALGO) -> list[str]:
     """Each other arm against the oracle arm (secondary, uncorrected): reach ratios and the return area."""
+    return against_markdown(table, oracle, "oracle starts", "the upper bound",
+                            "faster than oracle starts; < 1: it falls short of them")
+
+
+def coverage_markdown(table: pd.DataFrame, coverage: str = COVERAGE_ALGO) -> list[str]:
+    """Each other arm against coverage starts (secondary, uncorrected): what targeting adds to coverage."""
+    return against_markdown(table, coverage, "coverage starts", "coverage without targeting",
+                            "faster than coverage starts: targeting adds to coverage; < 1: it does worse")
+
+
+def against_markdown(table: pd.DataFrame, other: str, name: str, role: str, reading: str) -> list[str]:
+    """A secondary comparison (uncorrected, no verdict) of each arm with ``other``, a ladder arm itself."""
     if table.empty:
         return []
-    lines = [f"## Against oracle starts (`{oracle}`, the upper bound; secondary)", "",
-             f"Each arm other than DreamerV3 against `{oracle}` on the seeds both have, as in the ladder: "
-             f"t_{oracle} / t_arm (> 1: the arm is faster than oracle starts; < 1: it falls short of them), "
-             "the arm's return area minus the oracle arm's, uncorrected Wilcoxon p. No verdict is read here "
-             "(docs/study.md).", "",
+    lines = [f"## Against {name} (`{other}`, {role}; secondary)", "",
+             f"Each arm other than DreamerV3 against `{other}` on the seeds both have, as in the ladder: "
+             f"t_{other} / t_arm (> 1: the arm is {reading}), the arm's return area minus `{other}`'s, "
+             "uncorrected Wilcoxon p. No verdict is read here (docs/study.md).", "",
              "| arm | pairs | reliable reach ring 2: ratio [95% CI], p | ring 3: ratio [95% CI], p | "
-             "return area, arm - oracle [95% CI] |", "|---|---|---|---|---|"]
+             f"return area, arm - {other} [95% CI] |", "|---|---|---|---|---|"]
     for arm in dict.fromkeys(table["arm"]):
         mine = table[table["arm"] == arm].set_index("metric")
         cells = []

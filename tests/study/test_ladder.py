@@ -5,6 +5,7 @@ import json
 import pandas as pd
 
 from md_bench.study.ladder import (
+    coverage_markdown,
     headline_markdown,
     holm_families,
     ladder_markdown,
@@ -121,6 +122,23 @@ def test_arms_against_the_oracle_arm_are_a_secondary_table_without_verdicts(tmp_
     # area: md - oracle = -50, -50, -100 (mean -66.7)
     assert "| md | 3 | 0.33x [" in text and "| -66.7 [" in text
     assert oracle_markdown(table.iloc[0:0]) == []
+
+
+def test_arms_against_coverage_starts_tell_targeting_from_coverage(tmp_path):
+    runs = [_run(tmp_path, "dreamerv3_coverage", s, 4000, 100.0) for s in range(3)]
+    runs += [_run(tmp_path, "dreamerv3_oracle", s, 2000, 200.0) for s in range(3)]
+    runs += [_run(tmp_path, "md", s, 8000 if s else 4000, 100.0) for s in range(3)]
+    per_run, _ = ladder_tables(runs, prefill=1000, budget=BUDGET, reference="dreamerv3_coverage", n_boot=200)
+    table = ladder_rows(per_run, 1000, BUDGET, "dreamerv3_coverage", n_boot=200, verdicts=False)
+    reach2 = table[table["metric"] == "reach2"].set_index("arm")
+    # oracle: 4000/2000 on every seed; md: 4000/4000, 4000/8000, 4000/8000 -> median 1/2x
+    assert reach2.loc["dreamerv3_oracle", "median_ratio"].startswith("2.00x")
+    assert reach2.loc["md", "median_ratio"].startswith("0.50x")
+    text = "\n".join(coverage_markdown(table))
+    assert "## Against coverage starts (`dreamerv3_coverage`, coverage without targeting; secondary)" in text
+    assert "targeting adds to coverage" in text and "return area, arm - dreamerv3_coverage" in text
+    assert "| dreamerv3_oracle | 3 | 2.00x [" in text and "| +100.0 [+100.0, +100.0] |" in text
+    assert coverage_markdown(table.iloc[0:0]) == []
 
 
 def test_cell_parts():
