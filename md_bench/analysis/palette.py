@@ -37,6 +37,14 @@ _KNOWN: dict[str, str] = {
     "ppofixhp": "#332288",
     "expert": "#000000",
     "random": "#999933",
+    # the Three-Ring ladder's arms: the first two keep the colours of their committed figures; the later
+    # ones share colours only with DMC baselines, which never stand in one figure with them
+    "dreamerv3oracle": "#56B4E9",
+    "mdliteral": "#CC79A7",
+    "dreamerv3coverage": "#E69F00",
+    "mdidentityg": "#009E73",
+    "mdonlinepsi": "#332288",
+    "mdguarded": "#882255",
 }
 # Colours a method without a fixed one may get (never the reserved two), in probing order.
 _POOL: tuple[str, ...] = (

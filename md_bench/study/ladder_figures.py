@@ -32,7 +32,7 @@ from md_bench.study.ladder import HELD_STREAK, area_differences, metric_times, p
 from md_bench.study.paired import paired_log_ratios  # noqa: E402
 from md_bench.study.reach import eval_returns, ring_fractions  # noqa: E402
 
-__all__ = ["PANELS", "evaluation_frame", "plot_evaluation", "plot_ladder"]
+__all__ = ["PANELS", "evaluation_frame", "plot_evaluation", "plot_ladder", "tick_label"]
 
 #: The ladder figure's ratio panels, (metric, title), in reading order; the return area comes third.
 PANELS = (("reach2", "reliable reach, ring 2"), ("reach3", "reliable reach, ring 3"),
@@ -103,6 +103,11 @@ def _area_panel(ax: plt.Axes, per_run: pd.DataFrame, table: pd.DataFrame, refere
     ax.set_ylabel("return area, arm - reference", fontsize=7)
 
 
+def tick_label(name: str, width: int = 12) -> str:
+    """A name wrapped to lines of ``width`` at spaces or after underscores, so arms' ticks never collide."""
+    return textwrap.fill(name.replace("_", "_ "), width, break_long_words=False).replace("_ ", "_")
+
+
 def plot_ladder(per_run: pd.DataFrame, table: pd.DataFrame, reference: str, budget: int) -> Figure:
     """The ladder as paired ratios: per arm, one marker per seed of t_reference / t_arm (> 1: arm faster).
 
@@ -134,7 +139,7 @@ def plot_ladder(per_run: pd.DataFrame, table: pd.DataFrame, reference: str, budg
         _area_panel(axes[0, 2], per_run, table, reference, arms, offsets)
     axes[0, 2].set_title("evaluation-return area", fontsize=8.5, pad=38)
     for ax in [*ratio_axes, axes[0, 2]]:
-        names = [textwrap.fill(label_of(a), 12, break_long_words=False) for a in arms]
+        names = [tick_label(label_of(a)) for a in arms]
         ax.set_xticks(range(len(arms)), names, fontsize=7)
         ax.set_xlim(-0.5, max(len(arms), 1) - 0.5)
         ax.xaxis.set_minor_locator(NullLocator())
@@ -156,8 +161,9 @@ def plot_ladder(per_run: pd.DataFrame, table: pd.DataFrame, reference: str, budg
     ]
     legend.legend(handles=handles, loc="center", fontsize=7, frameon=False,
                   title=(f"seeds {seeds[0]}-{seeds[-1]}, left to right in each arm;\nbudget {budget:,} env "
-                         "steps; text: ladder.csv;\np: Wilcoxon signed-rank; Holm: corrected over\nthe "
-                         "arms (the primary metrics)" if seeds else "no seeds"), title_fontsize=7)
+                         "steps; text: ladder.csv;\np: Wilcoxon signed-rank; Holm: corrected within\nthe "
+                         "arm's declared family (the primary metrics)" if seeds else "no seeds"),
+                  title_fontsize=7)
     fig.suptitle(f"The oracle ladder, paired by seed against {label_of(reference)} (same env starts and "
                  "prefill).\nReliable reach: the first evaluation from which on >= 80% of the fixed-start "
                  "episodes (mode policy) reach the ring within 500 steps", fontsize=9)

@@ -7,7 +7,7 @@ import pandas as pd
 from matplotlib.collections import LineCollection, PathCollection
 from matplotlib.colors import to_rgba
 
-from md_bench.study.ladder_figures import evaluation_frame, plot_evaluation, plot_ladder
+from md_bench.study.ladder_figures import evaluation_frame, plot_evaluation, plot_ladder, tick_label
 
 
 def _per_run() -> pd.DataFrame:
@@ -111,7 +111,14 @@ def test_every_arm_of_the_ladder_has_a_colour_of_its_own_in_one_figure():
     fig = plot_evaluation({arm: [one] for arm in arms}, 4000)
     thick = [line for line in fig.axes[0].get_lines() if line.get_linewidth() == 1.8]
     assert len(thick) == len(arms) and len({to_rgba(line.get_color()) for line in thick}) == len(arms)
-    assert {to_rgba("#0072B2"), to_rgba("#D55E00")} <= {to_rgba(line.get_color()) for line in thick}
+    colours = {line.get_label().split(" (")[0]: to_rgba(line.get_color()) for line in thick}
+    assert colours["DreamerV3"] == to_rgba("#0072B2") and colours["Mind Dreamer"] == to_rgba("#D55E00")
+    # the first arms keep their committed figures' colours whichever arms stand beside them
+    first = plot_evaluation({arm: [one] for arm in arms[:4]}, 4000)
+    for line in first.axes[0].get_lines():
+        if line.get_linewidth() == 1.8:
+            assert to_rgba(line.get_color()) == colours[line.get_label().split(" (")[0]]
+    assert colours["dreamerv3_oracle"] == to_rgba("#56B4E9") and colours["md_literal"] == to_rgba("#CC79A7")
     per_run = pd.concat([_per_run().assign(algo=arm) for arm in arms], ignore_index=True)
     per_run = per_run.drop_duplicates(["algo", "seed"])
     table = pd.DataFrame(columns=["metric", "arm", "median_ratio", "wilcoxon_p", "holm_p"])
@@ -119,3 +126,9 @@ def test_every_arm_of_the_ladder_has_a_colour_of_its_own_in_one_figure():
     faces = {to_rgba(tuple(c.get_facecolor()[0])) for c in ring2.collections
              if isinstance(c, PathCollection) and c.get_gid() == "exact"}
     assert len(faces) == len(arms) - 1  # every arm but the reference: one colour each
+
+
+def test_tick_labels_wrap_long_arm_ids_after_underscores():
+    assert tick_label("dreamerv3_coverage") == "dreamerv3_\ncoverage"
+    assert tick_label("md_identity_g") == "md_\nidentity_g"
+    assert tick_label("md_literal") == "md_literal" and tick_label("Mind Dreamer") == "Mind Dreamer"
