@@ -64,7 +64,7 @@ TIME_METRICS = ("reach2", "reach3", "held2", "held3", "hit2", "hit3")
 ORACLE_ALGO = "dreamerv3_oracle"
 #: Coverage without targeting: the other arms are also compared with it (targeting vs coverage; secondary).
 COVERAGE_ALGO = "dreamerv3_coverage"
-#: The primary metrics (issue 25): each is one family for Holm's correction over the arms, and gets a verdict.
+#: The primary metrics (issue 25): each corrected on its own, within each Holm family of arms; a verdict each.
 PRIMARY_METRICS = ("reach2", "reach3")
 #: The family-wise error rate of the verdicts (declared 2026-12-21, before seeds 4-9 of the mech ladder ran).
 ALPHA = 0.05
