@@ -74,7 +74,8 @@ ALPHA = 0.05
 #: in no family (a user's own ladder) form one family of those present.
 HOLM_FAMILIES = (
     ("dreamerv3_oracle", "md", "md_literal"),  # declared before seeds 4-9 of the mech ladder ran
-    # declared before coverage seeds 0 and 2-9 ran (seed 1 had: it never left ring 1, as DreamerV3's did)
+    # declared before any of coverage seeds 0 and 2-9 had finished (0 and 3 were training; seed 1 had
+    # finished: it never left ring 1, as DreamerV3's seed 1 did)
     ("dreamerv3_coverage", "md_identity_g", "md_online_psi", "md_guarded"),
 )
 #: Passing evaluations in a row that make a held reach (every 1k env steps: the step and the next 2k).
