@@ -68,7 +68,7 @@ COVERAGE_ALGO = "dreamerv3_coverage"
 PRIMARY_METRICS = ("reach2", "reach3")
 #: The family-wise error rate of the verdicts (declared 2026-12-21, before seeds 4-9 of the mech ladder ran).
 ALPHA = 0.05
-#: The Holm families of the primary verdicts, each declared before its arms' runs. Inside a family the
+#: The Holm families of the primary verdicts, each declared before its arms' results are in. In a family the
 #: correction runs over every declared arm, run or not: an arm without pairs enters as p = 1, so a later
 #: arm's runs can only lower the others' Holm p, and adding arms never moves a reading already declared. Arms
 #: in no family (a user's own ladder) form one family of those present.
@@ -250,7 +250,7 @@ def point_of(cell: Any) -> str:
 
 def _families_text(table: pd.DataFrame) -> str:
     """The Holm families of a ladder table's primary rows, as "3 arms: a, b, c; 4 arms: ..."."""
-    families = [f for f in dict.fromkeys(table.get("holm_family", pd.Series(dtype=str))) if f != "-"]
+    families = [f for f in dict.fromkeys(table["holm_family"]) if f != "-"]
     return "; ".join(families) if families else "none"
 
 
