@@ -187,32 +187,37 @@ def design_power_rows(times: Mapping[str, Mapping[str, Mapping[int, Time]]], ref
 
 
 def design_power_markdown(table: pd.DataFrame, reference: str, budget: int) -> list[str]:
-    """The design-power table as markdown: per primary metric, power at each pair count, ratio and sd."""
+    """The design-power table as markdown: per primary metric, power at each pair count, Holm m, ratio, sd."""
     if table.empty:
         return []
     counts = list(dict.fromkeys(int(n) for n in table["pairs"]))
-    arms = int(table["holm_arms"].iloc[0])
+    sizes = sorted({int(m) for m in table["holm_arms"]})
+    columns = [(m, n) for m in sizes for n in counts]
+    step = (f"0.05 / {sizes[0]} (Holm over {sizes[0]} arms, the others null)" if len(sizes) == 1 else
+            "0.05 / m (Holm over the m arms of the arm's declared family, `ladder.csv`'s holm_family, the "
+            "others null)")
     lines = ["## Power of the declared verdict at this design (simulated)", "",
              "How often the declared rule would say \"arm faster\" if an arm were truly 2x or 4.2x faster "
              f"than `{reference}`. Log reach time is normal, a mean per arm and one sd for all, fitted to "
              f"the runs with censoring at the budget ({budget:,} env steps); a simulated arm's log time is "
              f"the same seed's `{reference}` time minus log(ratio) plus noise of sd `pair sd`; times are "
              "rounded up to the 1k evaluation grid and censored at the budget; the arm is declared faster "
-             f"at Wilcoxon p under 0.05 / {arms} (Holm over {arms} arms, the others null) with a median "
+             f"at Wilcoxon p under {step} with a median "
              "its bounds cannot move. An assumption, not a measurement: docs/study.md, \"Power of the "
              "declared verdict\".", "",
              "`observed pair sd`: the spread of log-ratios between arms that both reach the ring on a seed, "
              "pooled over every two arms (over that many pairs), to read the rows against.", "",
              "| metric | reference fit: median, shared sd of log (observed / runs) | "
              "observed pair sd (pairs) | ratio | pair sd | "
-             + " | ".join(f"power at {n} pairs" for n in counts) + " |",
-             "|---|---|---|---|---|" + "---|" * len(counts)]
+             + " | ".join(f"power at {n} pairs" + ("" if len(sizes) == 1 else f", m = {m}")
+                          for m, n in columns) + " |",
+             "|---|---|---|---|---|" + "---|" * len(columns)]
     for (metric, ratio, pair_sd), rows in table.groupby(["metric", "ratio", "pair_sd"], sort=False):
         first = rows.iloc[0]
         median = first["ref_fit_median"]
         fit = "n/a (no observed time)" if not math.isfinite(median) else (
             f"{median / 1000:.1f}k, {first['ref_fit_sd']:.2f}")
-        cells = [rows.loc[rows["pairs"] == n, "power"] for n in counts]
+        cells = [rows.loc[(rows["holm_arms"] == m) & (rows["pairs"] == n), "power"] for m, n in columns]
         text = [("n/a" if c.empty or not math.isfinite(float(c.iloc[0])) else f"{float(c.iloc[0]):.2f}")
                 for c in cells]
         spread = float(first["observed_pair_sd"])
@@ -227,8 +232,11 @@ def ladder_design_power(per_run: pd.DataFrame, reference: str, budget: float, si
                         seed: int = 0) -> pd.DataFrame:
     """``design_power_rows`` for the ladder's primary metrics, from ``ladder_runs`` rows.
 
-    The pair counts are the most seeds any arm shares with ``reference`` and ``PAIR_COUNTS``; Holm runs
-    over the largest family the verdict corrects over (``ladder.holm_families``): the strictest step.
+    The pair counts are the most seeds any arm shares with ``reference`` and ``PAIR_COUNTS``. Holm's m is
+    each declared family's size (``ladder.holm_families``), one set of rows per size present: with the
+    Wilcoxon p's few values at 10 pairs, one more arm in the family moves the threshold across one of them
+    (mech ladder, ring 2, 2x at pair sd 0.5, 10 pairs: 0.83 over 3 arms, 0.65 over 4), so each family's
+    power is stated at its own m.
     """
     if per_run.empty or reference not in set(per_run["algo"]):
         return pd.DataFrame(columns=list(DESIGN_POWER_COLUMNS))
@@ -240,5 +248,6 @@ def ladder_design_power(per_run: pd.DataFrame, reference: str, budget: float, si
         return pd.DataFrame(columns=list(DESIGN_POWER_COLUMNS))
     times = {m: {a: metric_times(per_run[per_run["algo"] == a], m) for a in arms} for m in PRIMARY_METRICS}
     counts = sorted({shared, *PAIR_COUNTS})
-    holm_arms = max(len(counted) for _, counted in holm_families([a for a in arms if a != reference]))
-    return design_power_rows(times, reference, budget, holm_arms, counts, sims=sims, seed=seed)
+    sizes = sorted({len(counted) for _, counted in holm_families([a for a in arms if a != reference])})
+    return pd.concat([design_power_rows(times, reference, budget, m, counts, sims=sims, seed=seed)
+                      for m in sizes], ignore_index=True)

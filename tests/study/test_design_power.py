@@ -159,8 +159,8 @@ def test_ladder_design_power_states_its_design():
         assert design_power_markdown(empty, "dreamerv3", 30_000) == []
 
 
-def test_ladder_design_power_takes_the_largest_declared_holm_family():
-    """Two arms of the first family (3 declared) and one of the later (4 declared): Holm over 4."""
+def test_ladder_design_power_states_each_declared_holm_family_at_its_size():
+    """Two arms of the first family (3 declared), then one of the later (4 declared) too: m = 3 and 4."""
     rows = [("dreamerv3", s, 20_000 + 1000 * s, False, 30_000, True) for s in range(3)]
     rows += [(arm, s, 10_000 + 1000 * s, False, 15_000, False) for arm in ("dreamerv3_oracle", "md")
              for s in range(3)]
@@ -168,4 +168,18 @@ def test_ladder_design_power_takes_the_largest_declared_holm_family():
     assert (first["holm_arms"] == 3).all()  # md_literal, not run, still counts
     rows += [("dreamerv3_coverage", s, 12_000, False, 16_000, False) for s in range(3)]
     both = ladder_design_power(_per_run(rows), "dreamerv3", 30_000, sims=20)
-    assert (both["holm_arms"] == 4).all()
+    assert sorted(set(both["holm_arms"])) == [3, 4] and len(both) == 2 * len(first)
+    # the same simulated studies at a stricter threshold never declare more: m = 4's power is at most
+    # m = 3's, cell by cell (rows in the same order per m; ring 3's reference never reaches: NaN), and
+    # at 10 or 20 pairs it is lower somewhere
+    three = both[both["holm_arms"] == 3].reset_index(drop=True)
+    four = both[both["holm_arms"] == 4].reset_index(drop=True)
+    assert (three["pairs"] == first["pairs"]).all() and (three["metric"] == four["metric"]).all()
+    ring2 = (three["metric"] == "reach2").to_numpy()
+    assert three["power"][~ring2].isna().all() and four["power"][~ring2].isna().all()
+    assert (four["power"][ring2] <= three["power"][ring2]).all()
+    assert (four["power"][ring2] < three["power"][ring2]).any()
+    text = "\n".join(design_power_markdown(both, "dreamerv3", 30_000))
+    assert "0.05 / m (Holm over the m arms of the arm's declared family" in text
+    assert ("| power at 3 pairs, m = 3 | power at 10 pairs, m = 3 | power at 20 pairs, m = 3 | "
+            "power at 3 pairs, m = 4 | power at 10 pairs, m = 4 | power at 20 pairs, m = 4 |") in text
