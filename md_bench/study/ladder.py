@@ -47,10 +47,11 @@ from md_bench.study.power import informative_log_ratios, log_ratio_sd, power_row
 from md_bench.study.reach import post_prefill_hits, reliable_reach, return_auc
 from md_bench.study.rundata import RunData, read_eval_episodes
 
-__all__ = ["COVERAGE_ALGO", "HOLM_FAMILIES", "LADDER_COLUMNS", "ORACLE_ALGO", "RUN_COLUMNS",
-           "TIME_METRICS", "against_markdown", "area_differences", "coverage_markdown", "headline_markdown",
-           "holm_families", "ladder_markdown", "ladder_rows", "ladder_tables", "metric_times",
-           "oracle_markdown", "per_seed_markdown", "point_of", "run_metrics", "verdict", "without_note"]
+__all__ = ["COVERAGE_ALGO", "HOLM_FAMILIES", "IDENTITY_ALGO", "LADDER_COLUMNS", "ORACLE_ALGO", "RUN_COLUMNS",
+           "SECONDARY_COMPARISONS", "TIME_METRICS", "against_markdown", "area_differences",
+           "headline_markdown", "holm_families", "ladder_markdown", "ladder_rows", "ladder_tables",
+           "metric_times", "per_seed_markdown", "point_of", "run_metrics", "secondary_markdown", "verdict",
+           "without_note"]
 
 RUN_COLUMNS = ("algo", "seed", "reach2", "reach2_censored", "reach3", "reach3_censored", "held2",
                "held2_censored", "held3", "held3_censored", "auc",
@@ -64,6 +65,9 @@ TIME_METRICS = ("reach2", "reach3", "held2", "held3", "hit2", "hit3")
 ORACLE_ALGO = "dreamerv3_oracle"
 #: Coverage without targeting: the other arms are also compared with it (targeting vs coverage; secondary).
 COVERAGE_ALGO = "dreamerv3_coverage"
+#: MD with an identity generator (s' = (h, z re-drawn)): the arms are also compared with it, so MD's row says
+#: what the learned jump adds to re-drawing z at a scored start (secondary).
+IDENTITY_ALGO = "md_identity_g"
 #: The primary metrics (issue 25): each corrected on its own, within each Holm family of arms; a verdict each.
 PRIMARY_METRICS = ("reach2", "reach3")
 #: The family-wise error rate of the verdicts (declared 2026-12-21, before seeds 4-9 of the mech ladder ran).
@@ -375,16 +379,22 @@ def headline_markdown(tables: Sequence[tuple[str, pd.DataFrame]], reference: str
     return [*lines, ""]
 
 
-def oracle_markdown(table: pd.DataFrame, oracle: str = ORACLE_ALGO) -> list[str]:
-    """Each other arm against the oracle arm (secondary, uncorrected): reach ratios and the return area."""
-    return against_markdown(table, oracle, "oracle starts", "the upper bound",
-                            "faster than oracle starts; < 1: it falls short of them")
+#: The secondary comparisons, each arm paired with ``arm`` (uncorrected, no verdict): (file, arm, the
+#: section's name, the arm's role, what a ratio > 1 / < 1 says of the other arm).
+SECONDARY_COMPARISONS = (
+    ("ladder_oracle.csv", ORACLE_ALGO, "oracle starts", "the upper bound",
+     "faster than oracle starts; < 1: it falls short of them"),
+    ("ladder_coverage.csv", COVERAGE_ALGO, "coverage starts", "coverage without targeting",
+     "faster than coverage starts: targeting adds to coverage; < 1: it does worse"),
+    ("ladder_identity.csv", IDENTITY_ALGO, "an identity generator", "re-drawn z at MD's scored starts",
+     "faster than re-drawing z: the learned jump adds to MD's scoring; < 1: it does worse"),
+)
 
 
-def coverage_markdown(table: pd.DataFrame, coverage: str = COVERAGE_ALGO) -> list[str]:
-    """Each other arm against coverage starts (secondary, uncorrected): what targeting adds to coverage."""
-    return against_markdown(table, coverage, "coverage starts", "coverage without targeting",
-                            "faster than coverage starts: targeting adds to coverage; < 1: it does worse")
+def secondary_markdown(table: pd.DataFrame, arm: str) -> list[str]:
+    """Each other arm against ``arm``, one of SECONDARY_COMPARISONS (uncorrected): reach and return area."""
+    _, _, name, role, reading = next(c for c in SECONDARY_COMPARISONS if c[1] == arm)
+    return against_markdown(table, arm, name, role, reading)
 
 
 def against_markdown(table: pd.DataFrame, other: str, name: str, role: str, reading: str) -> list[str]:

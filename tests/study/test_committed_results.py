@@ -16,7 +16,7 @@ from tests.head_files import checkout_head, git, head_names
 
 #: The mech budget's ladder tables: rebuilt exactly where they were committed, and nowhere else.
 LADDER_FILES = ("ladder.csv", "ladder_runs.csv", "ladder_oracle.csv", "ladder_coverage.csv",
-                "ladder_power.csv")
+                "ladder_identity.csv", "ladder_power.csv")
 
 
 def _committed_studies() -> list[tuple[str, list[str]]]:

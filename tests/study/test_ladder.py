@@ -5,15 +5,14 @@ import json
 import pandas as pd
 
 from md_bench.study.ladder import (
-    coverage_markdown,
     headline_markdown,
     holm_families,
     ladder_markdown,
     ladder_rows,
     ladder_tables,
-    oracle_markdown,
     per_seed_markdown,
     point_of,
+    secondary_markdown,
     verdict,
     without_note,
 )
@@ -117,11 +116,11 @@ def test_arms_against_the_oracle_arm_are_a_secondary_table_without_verdicts(tmp_
     # 2000/4000, 2000/6000, 2000/>= 8000: the median is 1/3x, and the censored arm can only push it lower
     assert reach2["median_ratio"].startswith("0.33x") and reach2["censored"] == "ref 0, arm 1 (both 0)"
     assert set(table["holm_p"]) == {"-"} and set(table["verdict"]) == {"-"}
-    text = "\n".join(oracle_markdown(table))
+    text = "\n".join(secondary_markdown(table, "dreamerv3_oracle"))
     assert "## Against oracle starts (`dreamerv3_oracle`, the upper bound; secondary)" in text
     # area: md - oracle = -50, -50, -100 (mean -66.7)
     assert "| md | 3 | 0.33x [" in text and "| -66.7 [" in text
-    assert oracle_markdown(table.iloc[0:0]) == []
+    assert secondary_markdown(table.iloc[0:0], "dreamerv3_oracle") == []
 
 
 def test_arms_against_coverage_starts_tell_targeting_from_coverage(tmp_path):
@@ -134,11 +133,28 @@ def test_arms_against_coverage_starts_tell_targeting_from_coverage(tmp_path):
     # oracle: 4000/2000 on every seed; md: 4000/4000, 4000/8000, 4000/8000 -> median 1/2x
     assert reach2.loc["dreamerv3_oracle", "median_ratio"].startswith("2.00x")
     assert reach2.loc["md", "median_ratio"].startswith("0.50x")
-    text = "\n".join(coverage_markdown(table))
+    text = "\n".join(secondary_markdown(table, "dreamerv3_coverage"))
     assert "## Against coverage starts (`dreamerv3_coverage`, coverage without targeting; secondary)" in text
     assert "targeting adds to coverage" in text and "return area, arm - dreamerv3_coverage" in text
     assert "| dreamerv3_oracle | 3 | 2.00x [" in text and "| +100.0 [+100.0, +100.0] |" in text
-    assert coverage_markdown(table.iloc[0:0]) == []
+    assert secondary_markdown(table.iloc[0:0], "dreamerv3_coverage") == []
+
+
+def test_arms_against_an_identity_generator_tell_the_learned_jump_from_re_drawing_z(tmp_path):
+    runs = [_run(tmp_path, "md_identity_g", s, 4000, 100.0) for s in range(3)]
+    runs += [_run(tmp_path, "md", s, (2000, 4000, 8000)[s], (150.0, 100.0, 50.0)[s]) for s in range(3)]
+    per_run, _ = ladder_tables(runs, prefill=1000, budget=BUDGET, reference="md_identity_g", n_boot=200)
+    table = ladder_rows(per_run, 1000, BUDGET, "md_identity_g", n_boot=200, verdicts=False)
+    # md: 4000/2000, 4000/4000, 4000/8000 -> ratios 2, 1, 1/2: the median 1x; no verdict in a secondary table
+    reach2 = table[(table["metric"] == "reach2") & (table["arm"] == "md")].iloc[0]
+    assert reach2["median_ratio"].startswith("1.00x") and set(table["verdict"]) == {"-"}
+    text = "\n".join(secondary_markdown(table, "md_identity_g"))
+    assert ("## Against an identity generator (`md_identity_g`, re-drawn z at MD's scored starts; secondary)"
+            in text)
+    assert "the learned jump adds to MD's scoring" in text and "return area, arm - md_identity_g" in text
+    # area: md - identity = +50, 0, -50 (mean 0)
+    assert "| md | 3 | 1.00x [" in text and "| +0.0 [" in text
+    assert secondary_markdown(table.iloc[0:0], "md_identity_g") == []
 
 
 def test_cell_parts():

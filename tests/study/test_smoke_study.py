@@ -87,7 +87,8 @@ def test_smoke_budget_end_to_end(tmp_path, capsys, monkeypatch):
     # hard/{hitting_times,summary,diagnostics,landscape,ladder*}.csv and summary.csv
     assert sorted(p.name for p in csvs) == sorted(
         [*(f"{n}.csv" for n in ("hitting_times", "summary", "diagnostics", "landscape", "ladder",
-                                "ladder_runs", "ladder_oracle", "ladder_coverage", "ladder_power")),
+                                "ladder_runs", "ladder_oracle", "ladder_coverage", "ladder_identity",
+                                "ladder_power")),
          "summary.csv"])
     def tables(path):  # the precondition and ladder rows of a summary.md
         return [line for line in path.read_text().splitlines() if line.startswith(("| md", "| dreamerv3"))]
