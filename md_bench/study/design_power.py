@@ -87,13 +87,14 @@ def censored_lognormal_fit(groups: Mapping[str, Sequence[Time]]) -> tuple[dict[s
     arms shift the log time, they do not change its spread), so a group with one observed time still gets
     a mean; fitting the reference alone at one observed time gave an sd of 0.05 and a median just past the
     budget. A group without an observed time gets mu NaN and stays out of the fit (its likelihood grows
-    without bound as mu does); every mu and the sd are NaN under two distinct observed values in all.
+    without bound as mu does). Every mu and the sd are NaN unless some group has two distinct observed
+    values: where each group's observed times are one value each, the likelihood grows without bound as
+    the sd shrinks to 0 (Nelder-Mead walked it to 0, where scipy divides 0 by 0).
     """
     logs = {g: (np.log(np.array([t.value for t in ts], dtype=np.float64)),
                 np.array([t.censored for t in ts], dtype=bool)) for g, ts in groups.items()}
     fitted = [g for g, (_, c) in logs.items() if (~c).any()]
-    seen = np.concatenate([x[~c] for x, c in logs.values()]) if logs else np.zeros(0)
-    if not fitted or np.unique(seen).size < 2:
+    if not any(np.unique(x[~c]).size >= 2 for x, c in logs.values()):
         return {g: float("nan") for g in groups}, float("nan")
 
     def nll(theta: np.ndarray) -> float:
@@ -104,6 +105,7 @@ def censored_lognormal_fit(groups: Mapping[str, Sequence[Time]]) -> tuple[dict[s
             total += stats.norm.logpdf(x[~c], mu, sd).sum() + stats.norm.logsf(x[c], mu, sd).sum()
         return -float(total)
 
+    seen = np.concatenate([logs[g][0][~logs[g][1]] for g in fitted])
     start = np.array([*(float(np.mean(logs[g][0])) for g in fitted), math.log(float(np.std(seen)))])
     fit = optimize.minimize(nll, start, method="Nelder-Mead",
                             options={"xatol": 1e-7, "fatol": 1e-10, "maxiter": 20_000, "maxfev": 20_000})

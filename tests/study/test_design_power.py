@@ -61,6 +61,9 @@ def test_fit_shares_one_sd_and_reads_censoring_as_later():
     mus_c, _ = censored_lognormal_fit({"a": a, "b": [b[0], Time(8000.0, True)], "c": [Time(9000.0, True)]})
     assert mus_c["b"] > mus["b"] and math.isnan(mus_c["c"])
     assert all(math.isnan(v) for v in censored_lognormal_fit({"c": [Time(9000.0, True)]})[0].values())
+    # two groups, each observed at one value: the sd would shrink to 0 without bound, so nothing is fitted
+    mus_one, sd_one = censored_lognormal_fit({"a": [Time(1000.0)] * 3, "b": [Time(2000.0)] * 3})
+    assert math.isnan(sd_one) and all(math.isnan(v) for v in mus_one.values())
 
 
 def test_design_power_edges():
