@@ -25,7 +25,8 @@ _REGISTRY: dict[str, tuple[type, type]] = {
     "dreamerv3_coverage": (DreamerV3Starts, DreamerV3CoverageConfig),
 }
 # Mind Dreamer and its variants (horizons md_h5/10/15, ablations md_no_rvf/ruf/mf, the paper-literal
-# md_literal, the ladder arms md_identity_g and md_online_psi, md_guarded): one agent, other presets.
+# md_literal, the ladder arms md_identity_g and md_online_psi, md_guarded, the placebo md_no_gen): one agent,
+# other presets.
 _REGISTRY.update({name: (MindDreamer, variant_config(name, **changes) if changes else MindDreamerConfig)
                   for name, changes in VARIANTS.items()})
 ALGOS = tuple(_REGISTRY)

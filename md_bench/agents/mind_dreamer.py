@@ -225,6 +225,10 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "md_identity_g": {"generator.mode": "identity"},  # G(s) = s with z resampled: what does a learned G add?
     "md_online_psi": {"psi_source": "online"},  # G scored by the online relay networks
     "md_guarded": GUARDED,
+    # The ladder's placebo (issue 25, declared 2026-12-24 before it ran): every learner MD adds trains, but no
+    # start is generated, so the actor and critic imagine from replay as DreamerV3's do and nothing MD
+    # learns feeds back; it differs from DreamerV3 by its random-number stream and its compute alone.
+    "md_no_gen": {"gen_fraction": 0.0},
 }
 
 

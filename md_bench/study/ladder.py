@@ -18,8 +18,9 @@ Metrics per run (docs/study.md, "Reliable reach and paired statistics"):
 
 The verdict (declared before seeds 4-9 of the mech ladder ran): on each primary metric, Holm's correction
 over the arms of a declared family (``HOLM_FAMILIES``), and "arm faster"/"arm slower" only where the median
-ratio's bounds cannot move it across 1 (``verdict``). Each arm is also compared with the oracle arm, the
-upper bound, and with coverage starts, coverage without targeting (secondary, no verdict).
+ratio's bounds cannot move it across 1 (``verdict``). Each arm is also compared with the oracle arm (the
+upper bound), coverage starts, the identity generator and the placebo (``SECONDARY_COMPARISONS``;
+secondary, no verdict).
 
 Nothing here imports torch.
 """
@@ -28,7 +29,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -47,11 +48,11 @@ from md_bench.study.power import informative_log_ratios, log_ratio_sd, power_row
 from md_bench.study.reach import post_prefill_hits, reliable_reach, return_auc
 from md_bench.study.rundata import RunData, read_eval_episodes
 
-__all__ = ["COVERAGE_ALGO", "HOLM_FAMILIES", "IDENTITY_ALGO", "LADDER_COLUMNS", "ORACLE_ALGO", "RUN_COLUMNS",
-           "SECONDARY_COMPARISONS", "TIME_METRICS", "against_markdown", "area_differences",
-           "headline_markdown", "holm_families", "ladder_markdown", "ladder_rows", "ladder_tables",
-           "metric_times", "per_seed_markdown", "point_of", "run_metrics", "secondary_markdown", "verdict",
-           "without_note"]
+__all__ = ["COVERAGE_ALGO", "HOLM_FAMILIES", "IDENTITY_ALGO", "LADDER_COLUMNS", "LADDER_FILES",
+           "ORACLE_ALGO", "PLACEBO_ALGO", "RUN_COLUMNS", "SECONDARY_COMPARISONS", "TIME_METRICS",
+           "SecondaryComparison", "area_differences", "headline_markdown", "holm_families",
+           "ladder_markdown", "ladder_rows", "ladder_tables", "metric_times", "per_seed_markdown",
+           "point_of", "run_metrics", "secondary_markdown", "verdict", "without_note"]
 
 RUN_COLUMNS = ("algo", "seed", "reach2", "reach2_censored", "reach3", "reach3_censored", "held2",
                "held2_censored", "held3", "held3_censored", "auc",
@@ -68,6 +69,8 @@ COVERAGE_ALGO = "dreamerv3_coverage"
 #: MD with an identity generator (s' = (h, z re-drawn)): the arms are also compared with it, so MD's row says
 #: what the learned jump adds to re-drawing z at a scored start (secondary).
 IDENTITY_ALGO = "md_identity_g"
+#: The placebo: MD's learners without generated starts, DreamerV3's behaviour on another random stream.
+PLACEBO_ALGO = "md_no_gen"
 #: The primary metrics (issue 25): each corrected on its own, within each Holm family of arms; a verdict each.
 PRIMARY_METRICS = ("reach2", "reach3")
 #: The family-wise error rate of the verdicts (declared 2026-12-21, before seeds 4-9 of the mech ladder ran).
@@ -81,6 +84,9 @@ HOLM_FAMILIES = (
     # declared before any of coverage seeds 0 and 2-9 had finished (0 and 3 were training; seed 1 had
     # finished: it never left ring 1, as DreamerV3's seed 1 did)
     ("dreamerv3_coverage", "md_identity_g", "md_online_psi", "md_guarded"),
+    # declared 2026-12-24, before any of its runs: a family of one, so that the placebo's reading moves no
+    # other arm's Holm p; "faster" here would say the paired design credits arms with luck
+    (PLACEBO_ALGO,),
 )
 #: Passing evaluations in a row that make a held reach (every 1k env steps: the step and the next 2k).
 HELD_STREAK = 3
@@ -229,7 +235,7 @@ def _verdicts(results: dict[tuple[str, str], PairedResult]) -> dict[tuple[str, s
             unrun = [math.nan] * (len(counted) - len(present))  # declared arms without pairs: p = 1
             p = [results[(metric, a)].wilcoxon_p for a in present] + unrun
             adjusted = holm_adjust(np.array(p))[:len(present)]
-            name = f"{len(counted)} arms: " + ", ".join(counted)
+            name = f"{len(counted)} arm{'s' if len(counted) > 1 else ''}: " + ", ".join(counted)
             for arm, q in zip(present, adjusted, strict=True):
                 out[(metric, arm)] = (format_p(float(q)), verdict(results[(metric, arm)], float(q)), name)
     return out
@@ -379,26 +385,37 @@ def headline_markdown(tables: Sequence[tuple[str, pd.DataFrame]], reference: str
     return [*lines, ""]
 
 
-#: The secondary comparisons, each arm paired with ``arm`` (uncorrected, no verdict): (file, arm, the
-#: section's name, the arm's role, what a ratio > 1 / < 1 says of the other arm).
+class SecondaryComparison(NamedTuple):
+    """Each other arm paired with ``arm`` (uncorrected, no verdict), written to ``file``."""
+
+    file: str
+    arm: str
+    name: str  # the section's title: "Against <name>"
+    role: str  # what ``arm`` stands for in the ladder
+    reading: str  # what a ratio > 1 / < 1 says of the other arm
+
+
+#: The secondary comparisons, in the order summary.md shows them.
 SECONDARY_COMPARISONS = (
-    ("ladder_oracle.csv", ORACLE_ALGO, "oracle starts", "the upper bound",
-     "faster than oracle starts; < 1: it falls short of them"),
-    ("ladder_coverage.csv", COVERAGE_ALGO, "coverage starts", "coverage without targeting",
-     "faster than coverage starts: targeting adds to coverage; < 1: it does worse"),
-    ("ladder_identity.csv", IDENTITY_ALGO, "an identity generator", "re-drawn z at MD's scored starts",
-     "faster than re-drawing z: the learned jump adds to MD's scoring; < 1: it does worse"),
+    SecondaryComparison("ladder_oracle.csv", ORACLE_ALGO, "oracle starts", "the upper bound",
+                        "faster than oracle starts; < 1: it falls short of them"),
+    SecondaryComparison("ladder_coverage.csv", COVERAGE_ALGO, "coverage starts", "coverage without targeting",
+                        "faster than coverage starts: targeting adds to coverage; < 1: it does worse"),
+    SecondaryComparison("ladder_identity.csv", IDENTITY_ALGO, "an identity generator",
+                        "re-drawn z at MD's scored starts", "faster than re-drawing z: the learned jump adds "
+                        "to MD's scoring; < 1: it does worse"),
+    SecondaryComparison("ladder_placebo.csv", PLACEBO_ALGO, "the placebo",
+                        "MD's learners, no generated starts", "faster than DreamerV3 on MD's random stream: "
+                        "more than luck; < 1: it does worse"),
 )
 
-
-def secondary_markdown(table: pd.DataFrame, arm: str) -> list[str]:
-    """Each other arm against ``arm``, one of SECONDARY_COMPARISONS (uncorrected): reach and return area."""
-    _, _, name, role, reading = next(c for c in SECONDARY_COMPARISONS if c[1] == arm)
-    return against_markdown(table, arm, name, role, reading)
+#: Every ladder table a level with fixed-start evaluations writes (the mech budget), header only when empty.
+LADDER_FILES = ("ladder_runs.csv", "ladder.csv", *(c.file for c in SECONDARY_COMPARISONS), "ladder_power.csv")
 
 
-def against_markdown(table: pd.DataFrame, other: str, name: str, role: str, reading: str) -> list[str]:
-    """A secondary comparison (uncorrected, no verdict) of each arm with ``other``, a ladder arm itself."""
+def secondary_markdown(table: pd.DataFrame, comparison: SecondaryComparison) -> list[str]:
+    """Each arm of ``table`` against ``comparison.arm``, a ladder arm itself: reach and return area."""
+    other, name, role, reading = comparison.arm, comparison.name, comparison.role, comparison.reading
     if table.empty:
         return []
     lines = [f"## Against {name} (`{other}`, {role}; secondary)", "",

@@ -34,6 +34,7 @@ from md_bench.study.hitting import (
     summary_table,
 )
 from md_bench.study.ladder import (
+    LADDER_FILES,
     SECONDARY_COMPARISONS,
     headline_markdown,
     ladder_markdown,
@@ -480,16 +481,15 @@ def write_report(budget: StudyBudget, specs: Sequence[RunSpec], out: Path, comma
     landscape = pd.DataFrame(land_rows, columns=list(LANDSCAPE_COLUMNS))
     prefill = study_prefill(specs)
     per_run, ladder = ladder_tables(runs, prefill, steps, REFERENCE_ALGO, n_boot=n_boot, seed=boot_seed)
-    against = {name: (other, ladder_rows(per_run[per_run["algo"] != REFERENCE_ALGO], prefill, steps, other,
-                                         n_boot=n_boot, seed=boot_seed, verdicts=False))
-               for name, other, *_ in SECONDARY_COMPARISONS}
+    against = [(c, ladder_rows(per_run[per_run["algo"] != REFERENCE_ALGO], prefill, steps, c.arm,
+                               n_boot=n_boot, seed=boot_seed, verdicts=False)) for c in SECONDARY_COMPARISONS]
     design = ladder_design_power(per_run, REFERENCE_ALGO, steps, sims=min(MAX_SIMS, n_boot), seed=boot_seed)
     checks = [(run, precondition_of(run.path, run.env_steps)) for run in runs]
     checked = [(f"{run.algo}/seed_{run.seed}", c) for run, c in checks if c]
     extra = [*precondition_markdown(checked),
              *ladder_markdown(per_run, ladder, REFERENCE_ALGO, steps, prefill),
              *design_power_markdown(design, REFERENCE_ALGO, steps),
-             *(line for other, table in against.values() for line in secondary_markdown(table, other))]
+             *(line for c, table in against for line in secondary_markdown(table, c))]
     premise = precondition_line(checked)
     headline = _result_section(budget, [(level, ladder, premise)], name_levels=False)
 
@@ -504,9 +504,8 @@ def write_report(budget: StudyBudget, specs: Sequence[RunSpec], out: Path, comma
     extra_files = []
     if not per_run.empty:  # runs with fixed-start evaluations (the mech budget): the ladder's files
         # the comparisons and ladder_power.csv are written even when empty (header only): none goes stale
-        tables = {"ladder_runs.csv": per_run, "ladder.csv": ladder,
-                  **{name: table for name, (_, table) in against.items()}, "ladder_power.csv": design}
-        for name, frame in tables.items():
+        frames = (per_run, ladder, *(table for _, table in against), design)
+        for name, frame in zip(LADDER_FILES, frames, strict=True):
             atomic_write_text(out / name, frame.to_csv(index=False))
             extra_files.append(out / name)
         _save_png(plot_ladder(per_run, ladder, REFERENCE_ALGO, steps), out / "ladder.png")

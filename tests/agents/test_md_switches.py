@@ -18,7 +18,7 @@ from md_bench.nn import ensemble as ensemble_module
 from md_bench.nn.actor_critic import ema_
 from md_bench.nn.pools import ElitePool
 from md_bench.nn.relay import gap_share, relay_targets
-from tests.agents.test_dreamerv3_agent import BOX, VECTOR, random_batch, snapshot, unchanged
+from tests.agents.test_dreamerv3_agent import BOX, VECTOR, make_agent, random_batch, snapshot, unchanged
 from tests.agents.test_mind_dreamer import _flat, make_md
 
 SWITCH_DEFAULTS = {"psi_source": "slow", "target_tau": 0.0, "cycle_check": "posterior", "gen_warmup": 0,
@@ -472,3 +472,24 @@ def test_md_guarded_starts_without_generated_states():
     metrics = agent.update(random_batch(VECTOR, BOX))
     assert float(metrics["md/gen_share"]) == 0.0 and "md/cycle_prior_excess" in metrics
     assert agent.cfg.md.psi_source == "online" and len(agent.elite_pool) > 0
+
+
+def test_md_no_gen_is_dreamerv3_on_another_random_stream():
+    """The placebo: no start generated, and nothing MD learns reaches the world model, actor or critic."""
+    placebo, dreamer = make_md(algo="md_no_gen"), make_agent(obs_space=VECTOR)
+    assert placebo.cfg.md.gen_fraction == 0.0 and placebo.cfg.world_model == dreamer.cfg.world_model
+    assert placebo.cfg.actor_critic == dreamer.cfg.actor_critic
+    for name in ("wm", "ac"):  # DreamerV3's networks are built first, from the same seed: the same weights
+        assert _state_equal(getattr(placebo, name), getattr(dreamer, name)), name
+    for step in range(2):  # with the random stream reset before each update, the world models stay equal
+        batch = random_batch(VECTOR, BOX, seed=step)
+        torch.manual_seed(100 + step)
+        metrics = placebo.update(batch)
+        torch.manual_seed(100 + step)
+        dreamer.update(batch)
+        assert float(metrics["md/gen_share"]) == 0.0
+        assert _state_equal(placebo.wm, dreamer.wm), step
+    _, flat = _flat(placebo, random_batch(VECTOR, BOX, seed=5))
+    start, generated = placebo._mixed_starts(flat)
+    assert not generated.any() and all(torch.equal(a, b) for a, b in zip(start, flat, strict=True))
+    assert "md_no_gen" in agents.ALGOS and agents.get("md_no_gen")[0] is MindDreamer

@@ -11,12 +11,9 @@ import pandas as pd
 import pytest
 
 from md_bench.cli import main
+from md_bench.study.ladder import LADDER_FILES
 from md_bench.study.three_ring import LEVELS
 from tests.head_files import checkout_head, git, head_names
-
-#: The mech budget's ladder tables: rebuilt exactly where they were committed, and nowhere else.
-LADDER_FILES = ("ladder.csv", "ladder_runs.csv", "ladder_oracle.csv", "ladder_coverage.csv",
-                "ladder_identity.csv", "ladder_power.csv")
 
 
 def _committed_studies() -> list[tuple[str, list[str]]]:

@@ -3,8 +3,10 @@
 import json
 
 import pandas as pd
+import pytest
 
 from md_bench.study.ladder import (
+    SECONDARY_COMPARISONS,
     headline_markdown,
     holm_families,
     ladder_markdown,
@@ -21,6 +23,7 @@ from md_bench.study.precondition_summary import precondition_line
 from md_bench.study.rundata import RunData
 
 BUDGET, EPISODES = 8000, 4
+COMPARISON = {c.arm: c for c in SECONDARY_COMPARISONS}
 
 
 def _run(tmp_path, algo, seed, reach_from, ret):
@@ -116,11 +119,11 @@ def test_arms_against_the_oracle_arm_are_a_secondary_table_without_verdicts(tmp_
     # 2000/4000, 2000/6000, 2000/>= 8000: the median is 1/3x, and the censored arm can only push it lower
     assert reach2["median_ratio"].startswith("0.33x") and reach2["censored"] == "ref 0, arm 1 (both 0)"
     assert set(table["holm_p"]) == {"-"} and set(table["verdict"]) == {"-"}
-    text = "\n".join(secondary_markdown(table, "dreamerv3_oracle"))
+    text = "\n".join(secondary_markdown(table, COMPARISON["dreamerv3_oracle"]))
     assert "## Against oracle starts (`dreamerv3_oracle`, the upper bound; secondary)" in text
     # area: md - oracle = -50, -50, -100 (mean -66.7)
     assert "| md | 3 | 0.33x [" in text and "| -66.7 [" in text
-    assert secondary_markdown(table.iloc[0:0], "dreamerv3_oracle") == []
+    assert secondary_markdown(table.iloc[0:0], COMPARISON["dreamerv3_oracle"]) == []
 
 
 def test_arms_against_coverage_starts_tell_targeting_from_coverage(tmp_path):
@@ -133,28 +136,35 @@ def test_arms_against_coverage_starts_tell_targeting_from_coverage(tmp_path):
     # oracle: 4000/2000 on every seed; md: 4000/4000, 4000/8000, 4000/8000 -> median 1/2x
     assert reach2.loc["dreamerv3_oracle", "median_ratio"].startswith("2.00x")
     assert reach2.loc["md", "median_ratio"].startswith("0.50x")
-    text = "\n".join(secondary_markdown(table, "dreamerv3_coverage"))
+    text = "\n".join(secondary_markdown(table, COMPARISON["dreamerv3_coverage"]))
     assert "## Against coverage starts (`dreamerv3_coverage`, coverage without targeting; secondary)" in text
     assert "targeting adds to coverage" in text and "return area, arm - dreamerv3_coverage" in text
     assert "| dreamerv3_oracle | 3 | 2.00x [" in text and "| +100.0 [+100.0, +100.0] |" in text
-    assert secondary_markdown(table.iloc[0:0], "dreamerv3_coverage") == []
+    assert secondary_markdown(table.iloc[0:0], COMPARISON["dreamerv3_coverage"]) == []
 
 
-def test_arms_against_an_identity_generator_tell_the_learned_jump_from_re_drawing_z(tmp_path):
-    runs = [_run(tmp_path, "md_identity_g", s, 4000, 100.0) for s in range(3)]
-    runs += [_run(tmp_path, "md", s, (2000, 4000, 8000)[s], (150.0, 100.0, 50.0)[s]) for s in range(3)]
-    per_run, _ = ladder_tables(runs, prefill=1000, budget=BUDGET, reference="md_identity_g", n_boot=200)
-    table = ladder_rows(per_run, 1000, BUDGET, "md_identity_g", n_boot=200, verdicts=False)
-    # md: 4000/2000, 4000/4000, 4000/8000 -> ratios 2, 1, 1/2: the median 1x; no verdict in a secondary table
+@pytest.mark.parametrize(("other", "reach", "area", "ratio", "mean", "title", "reading"), [
+    # md against the identity arm's 4k: ratios 2, 1, 1/2 -> 1x; areas +50, 0, -50 -> +0.0
+    ("md_identity_g", (2000, 4000, 8000), (150.0, 100.0, 50.0), "1.00x", "+0.0",
+     "an identity generator (`md_identity_g`, re-drawn z at MD's scored starts; secondary)",
+     "the learned jump adds to MD's scoring"),
+    # md against the placebo's 4k: ratios 2, 2, 1 -> 2x; areas +50, +50, 0 -> +33.3
+    ("md_no_gen", (2000, 2000, 4000), (150.0, 150.0, 100.0), "2.00x", "+33.3",
+     "the placebo (`md_no_gen`, MD's learners, no generated starts; secondary)", "more than luck"),
+])
+def test_arms_against_an_md_reference_tell_its_part_of_the_gain(tmp_path, other, reach, area, ratio, mean,
+                                                                 title, reading):
+    runs = [_run(tmp_path, other, s, 4000, 100.0) for s in range(3)]
+    runs += [_run(tmp_path, "md", s, reach[s], area[s]) for s in range(3)]
+    per_run, _ = ladder_tables(runs, prefill=1000, budget=BUDGET, reference=other, n_boot=200)
+    table = ladder_rows(per_run, 1000, BUDGET, other, n_boot=200, verdicts=False)
     reach2 = table[(table["metric"] == "reach2") & (table["arm"] == "md")].iloc[0]
-    assert reach2["median_ratio"].startswith("1.00x") and set(table["verdict"]) == {"-"}
-    text = "\n".join(secondary_markdown(table, "md_identity_g"))
-    assert ("## Against an identity generator (`md_identity_g`, re-drawn z at MD's scored starts; secondary)"
-            in text)
-    assert "the learned jump adds to MD's scoring" in text and "return area, arm - md_identity_g" in text
-    # area: md - identity = +50, 0, -50 (mean 0)
-    assert "| md | 3 | 1.00x [" in text and "| +0.0 [" in text
-    assert secondary_markdown(table.iloc[0:0], "md_identity_g") == []
+    assert reach2["median_ratio"].startswith(ratio)
+    assert set(table["verdict"]) == set(table["holm_p"]) == {"-"}  # secondary: no correction, no verdict
+    text = "\n".join(secondary_markdown(table, COMPARISON[other]))
+    assert f"## Against {title}" in text and reading in text and f"return area, arm - {other}" in text
+    assert f"| md | 3 | {ratio} [" in text and f"| {mean} [" in text
+    assert secondary_markdown(table.iloc[0:0], COMPARISON[other]) == []
 
 
 def test_cell_parts():
@@ -220,11 +230,12 @@ def _holm_row(table, arm):
 def test_holm_runs_within_declared_families_counting_arms_not_yet_run(tmp_path):
     """6 pairs all 2x faster: Wilcoxon p 2 / 2**6 = 0.03125 each; Holm's m is the family's declared size."""
     runs = [_run(tmp_path, "dreamerv3", s, 6000, 50.0) for s in range(6)]
-    for arm in ("dreamerv3_oracle", "md", "dreamerv3_coverage", "mine"):
+    for arm in ("dreamerv3_oracle", "md", "dreamerv3_coverage", "md_no_gen", "mine"):
         runs += [_run(tmp_path, arm, s, 3000, 100.0) for s in range(6)]
     per_run, table = ladder_tables(runs, prefill=1000, budget=BUDGET, n_boot=200)
-    oracle, md, coverage, mine = (_holm_row(table, a) for a in ("dreamerv3_oracle", "md",
-                                                                 "dreamerv3_coverage", "mine"))
+    oracle, md, coverage, placebo, mine = (_holm_row(table, a) for a in ("dreamerv3_oracle", "md",
+                                                                          "dreamerv3_coverage", "md_no_gen",
+                                                                          "mine"))
     assert oracle["wilcoxon_p"].startswith("0.031") and coverage["wilcoxon_p"].startswith("0.031")
     # the first family counts md_literal (not run) as p = 1: 3 x 0.03125, then max(., 2 x 0.03125)
     assert oracle["holm_p"] == md["holm_p"] == "0.094"
@@ -233,8 +244,10 @@ def test_holm_runs_within_declared_families_counting_arms_not_yet_run(tmp_path):
     # the later family counts its 3 arms not yet run: 4 x 0.03125; the oracle family's p does not move
     assert coverage["holm_p"] == "0.125"
     assert coverage["holm_family"] == "4 arms: dreamerv3_coverage, md_identity_g, md_online_psi, md_guarded"
+    # the placebo is a declared family of one: uncorrected, and it moves no other family's p
+    assert placebo["holm_p"] == "0.031" and placebo["holm_family"] == "1 arm: md_no_gen"
     # an arm in no declared family is a family of the undeclared arms present: here alone, uncorrected
-    assert mine["holm_p"] == "0.031" and mine["holm_family"] == "1 arms: mine"
+    assert mine["holm_p"] == "0.031" and mine["holm_family"] == "1 arm: mine"
     assert mine["verdict"] == "arm faster"
     assert set(table.loc[table["metric"] == "held2", "holm_family"]) == {"-"}  # secondary: no family
     text = "\n".join(ladder_markdown(per_run, table, "dreamerv3", BUDGET, 1000))
@@ -246,8 +259,9 @@ def test_holm_runs_within_declared_families_counting_arms_not_yet_run(tmp_path):
 
 
 def test_holm_families_group_the_arms_present():
-    assert holm_families(["md", "mine", "dreamerv3_guarded", "md_guarded"]) == [
+    assert holm_families(["md", "mine", "md_no_gen", "dreamerv3_guarded", "md_guarded"]) == [
         (["md"], ("dreamerv3_oracle", "md", "md_literal")),
         (["md_guarded"], ("dreamerv3_coverage", "md_identity_g", "md_online_psi", "md_guarded")),
+        (["md_no_gen"], ("md_no_gen",)),
         (["mine", "dreamerv3_guarded"], ("mine", "dreamerv3_guarded"))]
     assert holm_families([]) == []

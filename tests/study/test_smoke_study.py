@@ -8,6 +8,7 @@ from md_bench import agents
 from md_bench.cli import main
 from md_bench.study.diagnostics import DIAGNOSTIC_COLUMNS
 from md_bench.study.hitting import HITTING_COLUMNS
+from md_bench.study.ladder import LADDER_FILES
 from md_bench.study.report import DIFFICULTY_COLUMNS, SUMMARY_CSV_COLUMNS
 from tests.study.committed import copy_committed
 
@@ -86,9 +87,7 @@ def test_smoke_budget_end_to_end(tmp_path, capsys, monkeypatch):
     csvs = sorted(p.relative_to(out) for p in out.rglob("*.csv"))
     # hard/{hitting_times,summary,diagnostics,landscape,ladder*}.csv and summary.csv
     assert sorted(p.name for p in csvs) == sorted(
-        [*(f"{n}.csv" for n in ("hitting_times", "summary", "diagnostics", "landscape", "ladder",
-                                "ladder_runs", "ladder_oracle", "ladder_coverage", "ladder_identity",
-                                "ladder_power")),
+        [*(f"{n}.csv" for n in ("hitting_times", "summary", "diagnostics", "landscape")), *LADDER_FILES,
          "summary.csv"])
     def tables(path):  # the precondition and ladder rows of a summary.md
         return [line for line in path.read_text().splitlines() if line.startswith(("| md", "| dreamerv3"))]
