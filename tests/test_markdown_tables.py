@@ -54,7 +54,8 @@ def test_the_checker_catches_what_github_would_not_render():
 
 
 def test_there_are_tables_to_check():
-    assert sum(len(re.findall(r"^\|[-:| ]+\|$", p.read_text(), re.M)) for p in markdown_files()) > 50
+    lines = (line for p in markdown_files() for line in p.read_text().splitlines())
+    assert sum(bool(DELIMITER.match(line)) for line in lines) > 50
 
 
 @pytest.mark.parametrize("path", markdown_files(), ids=lambda p: str(p.relative_to(ROOT)))
